@@ -1,0 +1,1 @@
+"""Consistency statistics, covariance studies, metrics and Monte Carlo campaigns."""

@@ -1,0 +1,515 @@
+"""Scenario and filter configuration: frozen dataclasses, TOML load and validation.
+
+A scenario is a set of TOML tables (``[orbit]``, ``[gyro]``, ...) whose keys
+carry their units. Named scenarios ship in :mod:`toolkit.scenarios`; a user's
+file may set ``base = "NAME"`` (default ``"paper"``) and override any subset.
+Every problem is reported as one line naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolkit import DEG
+from toolkit.errors import ConfigError
+
+# --- value checks ---------------------------------------------------------------------------
+
+_POS = "positive"
+_NONNEG = "nonneg"
+_UNIT = "unit-interval"
+
+
+def _f(check: str | None = None, *, choices: tuple[str, ...] | None = None) -> Any:
+    return field(metadata={"check": check, "choices": choices})
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScenarioInfo:
+    name: str = "custom"
+    description: str = ""
+    duration_s: float = _f(_POS)
+    seed: int = _f(_NONNEG)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Rates:
+    dynamics_hz: float = _f(_POS)
+    gyro_hz: float = _f(_POS)
+    attitude_sensor_hz: float = _f(_POS)
+    control_hz: float = _f(_POS)
+    navigation_hz: float = _f(_POS)
+    truth_hz: float = _f(_POS)
+
+    @property
+    def t_gyro_s(self) -> float:
+        return 1.0 / self.gyro_hz
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Orbit:
+    altitude_m: float = _f(_POS)
+    eccentricity: float = _f(_NONNEG)
+    inclination_deg: float
+    raan_deg: float
+    arg_perigee_deg: float
+    arg_latitude_initial_deg: float
+    j2_nodal_drift: bool
+    earth_radius_m: float = _f(_POS)
+    mu_m3_s2: float = _f(_POS)
+    j2: float = _f(_NONNEG)
+
+    @property
+    def semi_major_axis_m(self) -> float:
+        return self.earth_radius_m + self.altitude_m
+
+    @property
+    def mean_motion_rad_s(self) -> float:
+        """Orbital rate n = sqrt(mu / a^3) (rad/s)."""
+        return math.sqrt(self.mu_m3_s2 / self.semi_major_axis_m**3)
+
+    @property
+    def period_s(self) -> float:
+        return 2.0 * math.pi / self.mean_motion_rad_s
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Sun:
+    model: str = _f(choices=("fixed", "ephemeris"))
+    direction_I: tuple[float, float, float]
+    epoch_utc: str
+    shadow: bool
+    sun_sensor_outages_s: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Spacecraft:
+    inertia_kg_m2: tuple[tuple[float, float, float], ...]
+    wheel_momentum_initial_Nms: tuple[float, float, float]
+    gravity_gradient: bool
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Gyro:
+    arw_rad_per_sqrt_s: float = _f(_NONNEG)
+    rrw_rad_per_s_sqrt_s: float = _f(_NONNEG)
+    readout_rad: float = _f(_NONNEG)
+    bias_initial_deg_s: tuple[float, float, float]
+    scale_factor_ppm: tuple[float, float, float]
+    misalignment_rad: tuple[tuple[float, float, float], ...]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AttitudeSensors:
+    sigma_roll_deg: float = _f(_NONNEG)
+    sigma_pitch_deg: float = _f(_NONNEG)
+    sigma_yaw_deg: float = _f(_NONNEG)
+
+    @property
+    def sigma_rad(self) -> tuple[float, float, float]:
+        return (self.sigma_roll_deg * DEG, self.sigma_pitch_deg * DEG, self.sigma_yaw_deg * DEG)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Control:
+    damping_ratio: float = _f(_POS)
+    natural_period_s: float = _f(_POS)
+    integral_ratio: float = _f(_NONNEG)
+    command_euler_deg: tuple[float, float, float]
+    lpf_enabled: bool
+    lpf_cutoff_hz: float = _f(_POS)
+    max_torque_Nm: float = _f(_NONNEG)
+
+    @property
+    def gains(self) -> tuple[float, float, float]:
+        """Normalized PID gains (a_p, a_i, a_d) of MODEL.md (eqs. 37-40)."""
+        wn = 2.0 * math.pi / self.natural_period_s
+        z, d = self.damping_ratio, self.integral_ratio
+        a_d = (2.0 + d) * z * wn
+        a_p = wn**2 * (1.0 + 2.0 * d * z**2)
+        a_i = d * z * wn**3
+        return a_p, a_i, a_d
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Initial:
+    euler_deg: tuple[float, float, float]
+    omega_BI_B_orbit_rates: tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EstimatorSettings:
+    onboard: str = _f(choices=("ideal", "sskf"))
+    t_update_s: float = _f(_POS)
+    arw_rad_per_sqrt_s: float = _f(_NONNEG)
+    rrw_rad_per_s_sqrt_s: float = _f(_NONNEG)
+    readout_rad: float = _f(_NONNEG)
+    sigma_roll_deg: float = _f(_POS)
+    sigma_pitch_deg: float = _f(_POS)
+    sigma_yaw_deg: float = _f(_POS)
+    initial_sigma_attitude_deg: float = _f(_POS)
+    initial_sigma_bias_deg_s: float = _f(_POS)
+    nis_gate: float = _f(_POS)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Dispersions:
+    euler_deg: float = _f(_NONNEG)
+    omega_orbit_rates: float = _f(_NONNEG)
+    bias_initial_deg_s: float = _f(_NONNEG)
+    sensor_sigma_fraction: float = _f(_NONNEG)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Scenario:
+    """A whole scenario; each field is one TOML table of the same name."""
+
+    scenario: ScenarioInfo
+    rates: Rates
+    orbit: Orbit
+    sun: Sun
+    spacecraft: Spacecraft
+    gyro: Gyro
+    attitude_sensors: AttitudeSensors
+    control: Control
+    initial: Initial
+    estimator: EstimatorSettings
+    dispersions: Dispersions
+    #: the merged TOML tables as loaded (for the recording's metadata/attachment)
+    source_toml: str = field(default="", compare=False, repr=False)
+
+    def replace(self, **sections: dict[str, Any]) -> Scenario:
+        """A copy with some keys of some tables replaced, validated like a file.
+
+        ``scenario.replace(estimator={"t_update_s": 10.0})``.
+        """
+        raw = to_dict(self)
+        for sec, kv in sections.items():
+            if sec not in raw:
+                raise ConfigError(f"<override>: unknown table [{sec}]")
+            raw[sec] = {**raw[sec], **kv}
+        return _build(raw, "<override>")
+
+
+# --- filter settings the estimators consume (SI units) -------------------------------------
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FilterConfig:
+    """The estimators' noise model and timing, SI units, per-axis arrays for the sensors."""
+
+    t_gyro_s: float
+    t_update_s: float
+    sigma_v: float  # angle random walk (rad/s^0.5)
+    sigma_u: float  # rate random walk (rad/s^1.5)
+    sigma_e: float  # readout noise on the accumulated angle (rad)
+    sigma_n: tuple[float, float, float]  # attitude sensor noise roll, pitch, yaw (rad)
+    initial_sigma_attitude_rad: float
+    initial_sigma_bias_rad_s: float
+    nis_gate: float
+    lpf_cutoff_hz: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("t_gyro_s", "t_update_s"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"filter config: {name} must be > 0, got {getattr(self, name)}")
+        if self.t_update_s < self.t_gyro_s * (1 - 1e-9):
+            raise ConfigError(
+                f"filter config: t_update_s ({self.t_update_s}) is shorter than the gyro period "
+                f"({self.t_gyro_s}); use t_update_s >= t_gyro_s"
+            )
+
+
+def filter_config(s: Scenario, **overrides: Any) -> FilterConfig:
+    """Filter settings from a scenario's ``[estimator]`` table (SI), with keyword overrides."""
+    e = s.estimator
+    kw: dict[str, Any] = dict(
+        t_gyro_s=1.0 / s.rates.gyro_hz,
+        t_update_s=e.t_update_s,
+        sigma_v=e.arw_rad_per_sqrt_s,
+        sigma_u=e.rrw_rad_per_s_sqrt_s,
+        sigma_e=e.readout_rad,
+        sigma_n=(e.sigma_roll_deg * DEG, e.sigma_pitch_deg * DEG, e.sigma_yaw_deg * DEG),
+        initial_sigma_attitude_rad=e.initial_sigma_attitude_deg * DEG,
+        initial_sigma_bias_rad_s=e.initial_sigma_bias_deg_s * DEG,
+        nis_gate=e.nis_gate,
+        lpf_cutoff_hz=s.control.lpf_cutoff_hz,
+    )
+    kw.update(overrides)
+    return FilterConfig(**kw)
+
+
+# --- loading ---------------------------------------------------------------------------------
+
+SCENARIO_NAMES: tuple[str, ...] = tuple(
+    sorted(
+        p.name.removesuffix(".toml")
+        for p in resources.files("toolkit.scenarios").iterdir()
+        if p.name.endswith(".toml")
+    )
+)
+
+
+def _read_toml(text: str, where: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML ({exc}); fix the syntax") from None
+
+
+def _builtin_text(name: str) -> str:
+    if name not in SCENARIO_NAMES:
+        raise ConfigError(
+            f"unknown scenario '{name}'; choose one of {', '.join(SCENARIO_NAMES)} or give a .toml file"
+        )
+    return (resources.files("toolkit.scenarios") / f"{name}.toml").read_text()
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any], where: str) -> dict[str, Any]:
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in base.items()}
+    for sec, kv in over.items():
+        if sec == "base":
+            continue
+        if not isinstance(kv, dict):
+            raise ConfigError(f"{where}: top-level key '{sec}' must be a table like [{sec}]")
+        if sec not in out:
+            known = ", ".join(f"[{k}]" for k in out)
+            raise ConfigError(f"{where}: unknown table [{sec}]; known tables: {known}")
+        out[sec] = {**out[sec], **kv}
+    return out
+
+
+def _raw_scenario(name_or_path: str | Path, seen: tuple[str, ...] = ()) -> tuple[dict, str]:
+    s = str(name_or_path)
+    if s.endswith(".toml") or Path(s).is_file():
+        p = Path(s)
+        if not p.is_file():
+            raise ConfigError(f"{p}: scenario file not found")
+        try:
+            text = p.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{p}: cannot read scenario ({exc})") from None
+        raw = _read_toml(text, str(p))
+        base = raw.get("base", "paper")
+        if not isinstance(base, str):
+            raise ConfigError(f"{p}: key 'base' must be a scenario name string")
+        if base in seen:
+            raise ConfigError(f"{p}: 'base' chain loops through {base}")
+        base_raw, _ = _raw_scenario(base, seen + (s,))
+        return _merge(base_raw, raw, str(p)), str(p)
+    text = _builtin_text(s)
+    raw = _read_toml(text, f"scenario '{s}'")
+    base = raw.get("base")
+    if base is not None and base != s:
+        base_raw, _ = _raw_scenario(base, seen + (s,))
+        return _merge(base_raw, raw, f"scenario '{s}'"), f"scenario '{s}'"
+    raw.pop("base", None)
+    return raw, f"scenario '{s}'"
+
+
+def _coerce(value: Any, tp: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise ConfigError(f"{where} must be finite, got {value!r}")
+        return v
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            items = [_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value)]
+            return tuple(items)
+        if len(value) != len(args):
+            raise ConfigError(f"{where} must have {len(args)} elements, got {len(value)}")
+        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+    if isinstance(tp, types.UnionType):  # pragma: no cover - not used by the tables yet
+        return value
+    raise ConfigError(f"{where}: unsupported type {tp}")  # pragma: no cover
+
+
+def _build_section(cls: type, raw: dict[str, Any], sec: str, where: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key [{sec}].{unknown[0]}; known keys: {', '.join(fields)}"
+        )
+    kw: dict[str, Any] = {}
+    for name, f in fields.items():
+        key = f"{where}: [{sec}].{name}"
+        if name not in raw:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{key} is missing; add it (see the paper scenario)")
+            continue
+        v = _coerce(raw[name], hints[name], key)
+        check = f.metadata.get("check")
+        if check == _POS and not v > 0:
+            raise ConfigError(f"{key} must be > 0, got {raw[name]!r}")
+        if check == _NONNEG and not v >= 0:
+            raise ConfigError(f"{key} must be >= 0, got {raw[name]!r}")
+        choices = f.metadata.get("choices")
+        if choices and v not in choices:
+            raise ConfigError(f"{key} must be one of {', '.join(choices)}, got {raw[name]!r}")
+        kw[name] = v
+    return cls(**kw)
+
+
+def _check_scenario(s: Scenario, where: str) -> None:
+    inertia = np.asarray(s.spacecraft.inertia_kg_m2, dtype=float)
+    if inertia.shape != (3, 3):
+        raise ConfigError(f"{where}: [spacecraft].inertia_kg_m2 must be a 3x3 matrix")
+    if not np.allclose(inertia, inertia.T) or np.any(np.linalg.eigvalsh(inertia) <= 0):
+        raise ConfigError(
+            f"{where}: [spacecraft].inertia_kg_m2 must be symmetric positive definite"
+        )
+    if np.asarray(s.gyro.misalignment_rad).shape != (3, 3):
+        raise ConfigError(f"{where}: [gyro].misalignment_rad must be a 3x3 matrix")
+    if s.orbit.eccentricity != 0.0:
+        raise ConfigError(
+            f"{where}: [orbit].eccentricity must be 0: only circular orbits are propagated"
+        )
+    if np.linalg.norm(s.sun.direction_I) == 0:
+        raise ConfigError(f"{where}: [sun].direction_I must be a non-zero vector")
+    for i, (t0, t1) in enumerate(s.sun.sun_sensor_outages_s):
+        if not t1 > t0:
+            raise ConfigError(f"{where}: [sun].sun_sensor_outages_s[{i}] must have t1 > t0")
+    r = s.rates
+    ratios = {
+        "dynamics_hz/gyro_hz": r.dynamics_hz / r.gyro_hz,
+        "gyro_hz/attitude_sensor_hz": r.gyro_hz / r.attitude_sensor_hz,
+        "dynamics_hz/control_hz": r.dynamics_hz / r.control_hz,
+        "gyro_hz/navigation_hz": r.gyro_hz / r.navigation_hz,
+        "gyro_hz/truth_hz": r.gyro_hz / r.truth_hz,
+    }
+    for name, ratio in ratios.items():
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(f"{where}: [rates] {name} must be a whole number >= 1, got {ratio:g}")
+    k = s.estimator.t_update_s * r.attitude_sensor_hz
+    if abs(k - round(k)) > 1e-9 or round(k) < 1:
+        raise ConfigError(
+            f"{where}: [estimator].t_update_s must be a whole multiple of the attitude-sensor "
+            f"period 1/attitude_sensor_hz, got {s.estimator.t_update_s}"
+        )
+    if s.sun.model == "ephemeris":
+        from datetime import datetime
+
+        try:
+            datetime.fromisoformat(s.sun.epoch_utc)
+        except ValueError:
+            raise ConfigError(
+                f"{where}: [sun].epoch_utc must be ISO 8601 like 2026-03-20T00:00:00"
+            ) from None
+
+
+_SECTIONS: dict[str, type] = {
+    "scenario": ScenarioInfo,
+    "rates": Rates,
+    "orbit": Orbit,
+    "sun": Sun,
+    "spacecraft": Spacecraft,
+    "gyro": Gyro,
+    "attitude_sensors": AttitudeSensors,
+    "control": Control,
+    "initial": Initial,
+    "estimator": EstimatorSettings,
+    "dispersions": Dispersions,
+}
+
+
+def _build(raw: dict[str, Any], where: str) -> Scenario:
+    unknown = sorted(set(raw) - set(_SECTIONS) - {"base"})
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown table [{unknown[0]}]; known tables: {', '.join(_SECTIONS)}"
+        )
+    kw = {}
+    for sec, cls in _SECTIONS.items():
+        if sec not in raw:
+            raise ConfigError(f"{where}: table [{sec}] is missing")
+        if not isinstance(raw[sec], dict):
+            raise ConfigError(f"{where}: [{sec}] must be a table")
+        kw[sec] = _build_section(cls, raw[sec], sec, where)
+    s = Scenario(**kw, source_toml="")
+    _check_scenario(s, where)
+    return dataclasses.replace(s, source_toml=dumps_toml(to_dict(s)))
+
+
+def load_scenario(name_or_path: str | Path = "paper", **overrides: dict[str, Any]) -> Scenario:
+    """Load a named scenario (``paper``, ``eclipse``, ...) or a TOML file, validated.
+
+    ``overrides`` replace keys per table: ``load_scenario("paper", scenario={"duration_s": 600})``.
+    """
+    raw, where = _raw_scenario(name_or_path)
+    for sec, kv in overrides.items():
+        raw = _merge(raw, {sec: kv}, where)
+    return _build(raw, where)
+
+
+def scenario_from_toml(text: str, where: str = "<recording metadata>") -> Scenario:
+    """Rebuild a scenario from its TOML text (e.g. the one attached to a recording)."""
+    return _build(_read_toml(text, where), where)
+
+
+def to_dict(s: Scenario) -> dict[str, dict[str, Any]]:
+    """The scenario as plain TOML tables (tuples as lists)."""
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, tuple):
+            return [plain(x) for x in v]
+        return v
+
+    return {
+        sec: {f.name: plain(getattr(getattr(s, sec), f.name)) for f in dataclasses.fields(cls)}
+        for sec, cls in _SECTIONS.items()
+    }
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v)} to TOML")
+
+
+def dumps_toml(tables: dict[str, dict[str, Any]]) -> str:
+    """Deterministic TOML text of a tables dict (used for metadata and attachments)."""
+    lines: list[str] = []
+    for sec, kv in tables.items():
+        lines.append(f"[{sec}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in kv.items())
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,1 @@
+"""Named scenarios shipped with the package (TOML package data)."""

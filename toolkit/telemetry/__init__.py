@@ -1,0 +1,1 @@
+"""Recording I/O: the MCAP contract (:mod:`.schema`), writer, robust reader, tabular import."""

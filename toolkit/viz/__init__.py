@@ -1,0 +1,1 @@
+"""Rerun logging, blueprints and viewer launch (the only package that imports rerun)."""
