@@ -57,14 +57,23 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from toolkit.replay import run_demo
 
     return run_demo(
-        out_dir=Path(args.out_dir), duration_s=args.duration, seed=args.seed, progress=not args.quiet
+        out_dir=Path(args.out_dir),
+        duration_s=args.duration,
+        seed=args.seed,
+        progress=not args.quiet,
     )
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
     from toolkit.viz.view import view
 
-    return view(Path(args.file), web=args.web, bind=args.bind, port=args.port, open_browser=not args.no_browser)
+    return view(
+        Path(args.file),
+        web=args.web,
+        bind=args.bind,
+        port=args.port,
+        open_browser=not args.no_browser,
+    )
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -120,13 +129,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def scenario_flags(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--scenario", default="paper", help="scenario name or TOML file (default: paper)")
+        sp.add_argument(
+            "--scenario", default="paper", help="scenario name or TOML file (default: paper)"
+        )
         sp.add_argument("--duration", type=float, default=None, help="override duration (s)")
         sp.add_argument("--seed", type=int, default=None, help="override the random seed")
 
     sp = sub.add_parser("simulate", help="simulate a scenario and write an MCAP recording")
     scenario_flags(sp)
-    sp.add_argument("--onboard", choices=("ideal", "sskf"), default=None, help="estimator closing the loop")
+    sp.add_argument(
+        "--onboard", choices=("ideal", "sskf"), default=None, help="estimator closing the loop"
+    )
     sp.add_argument("-o", "--output", required=True, help="output .mcap")
     sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=_cmd_simulate)
@@ -134,23 +147,33 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("replay", help="replay a recording through the SSKF and the EKF into Rerun")
     sp.add_argument("recording", help="input .mcap")
     sp.add_argument("-o", "--output", default=None, help="output .rrd (default: beside the input)")
-    sp.add_argument("--filters", default="sskf,ekf", help="comma-separated: sskf, ekf (default: both)")
+    sp.add_argument(
+        "--filters", default="sskf,ekf", help="comma-separated: sskf, ekf (default: both)"
+    )
     sp.add_argument("--t-update", type=float, default=None, help="correction interval T_up (s)")
     sp.add_argument("--parquet", default=None, help="write the per-filter table (Parquet)")
     sp.add_argument("--summary-json", default=None, help="write the summary (JSON)")
     sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=_cmd_replay)
 
-    sp = sub.add_parser("demo", help="simulate the paper's scenario, replay it, write recordings/demo.rrd")
+    sp = sub.add_parser(
+        "demo", help="simulate the paper's scenario, replay it, write recordings/demo.rrd"
+    )
     sp.add_argument("--out-dir", default="recordings", help="where demo.mcap and demo.rrd go")
-    sp.add_argument("--duration", type=float, default=None, help="duration (s; default three orbits)")
+    sp.add_argument(
+        "--duration", type=float, default=None, help="duration (s; default three orbits)"
+    )
     sp.add_argument("--seed", type=int, default=None, help="random seed")
     sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=_cmd_demo)
 
-    sp = sub.add_parser("view", help="open a .rrd or .mcap in the Rerun viewer (web viewer when headless)")
+    sp = sub.add_parser(
+        "view", help="open a .rrd or .mcap in the Rerun viewer (web viewer when headless)"
+    )
     sp.add_argument("file")
-    sp.add_argument("--web", action="store_true", help="serve the web viewer instead of the native one")
+    sp.add_argument(
+        "--web", action="store_true", help="serve the web viewer instead of the native one"
+    )
     sp.add_argument("--bind", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     sp.add_argument("--port", type=int, default=9090, help="web viewer port (default 9090)")
     sp.add_argument("--no-browser", action="store_true", help="do not try to open a browser")
@@ -161,26 +184,40 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="machine-readable output")
     sp.set_defaults(func=_cmd_info)
 
-    sp = sub.add_parser("import", help="convert foreign telemetry (CSV/Parquet table, ROS 2 MCAP) to a recording")
+    sp = sub.add_parser(
+        "import", help="convert foreign telemetry (CSV/Parquet table, ROS 2 MCAP) to a recording"
+    )
     sp.add_argument("input")
     sp.add_argument("-o", "--output", required=True, help="output .mcap")
     sp.add_argument("--mapping", default=None, help="mapping TOML (required for tables)")
-    sp.add_argument("--seed", type=int, default=0, help="seed for synthesized attitude-sensor noise")
+    sp.add_argument(
+        "--seed", type=int, default=0, help="seed for synthesized attitude-sensor noise"
+    )
     sp.set_defaults(func=_cmd_import)
 
-    sp = sub.add_parser("covariance", help="steady-state covariance against the update interval (Figs. 1-2)")
+    sp = sub.add_parser(
+        "covariance", help="steady-state covariance against the update interval (Figs. 1-2)"
+    )
     scenario_flags(sp)
-    sp.add_argument("--t-update", default="1:60:60", help="T_up values: start:stop:count or a,b,c (s)")
-    sp.add_argument("--required-deg", type=float, default=0.01, help="required 1-sigma accuracy (deg)")
+    sp.add_argument(
+        "--t-update", default="1:60:60", help="T_up values: start:stop:count or a,b,c (s)"
+    )
+    sp.add_argument(
+        "--required-deg", type=float, default=0.01, help="required 1-sigma accuracy (deg)"
+    )
     sp.add_argument("--json", default=None, help="write one record per T_up and axis")
     sp.add_argument("--rrd", default=None, help="write the curves to a .rrd")
-    sp.add_argument("--mc-runs", type=int, default=0, help="Monte Carlo points on top (runs per T_up)")
+    sp.add_argument(
+        "--mc-runs", type=int, default=0, help="Monte Carlo points on top (runs per T_up)"
+    )
     sp.set_defaults(func=_cmd_covariance)
 
     sp = sub.add_parser("montecarlo", help="seeded Monte Carlo campaign (process pool or Dask)")
     scenario_flags(sp)
     sp.add_argument("--runs", type=int, required=True)
-    sp.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
+    sp.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: cores)"
+    )
     sp.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")
     sp.add_argument("-o", "--output", required=True, help="per-run metrics (Parquet)")
     sp.add_argument("--rrd", default=None, help="ensemble RMS vs mean sigma to a .rrd")
@@ -198,7 +235,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"toolkit: error: {err}", file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt:
-        print("toolkit: interrupted; no partial output was left under a final name", file=sys.stderr)
+        print(
+            "toolkit: interrupted; no partial output was left under a final name", file=sys.stderr
+        )
         return 130
     except BrokenPipeError:
         return 0

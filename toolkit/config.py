@@ -347,7 +347,9 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
             return tuple(items)
         if len(value) != len(args):
             raise ConfigError(f"{where} must have {len(args)} elements, got {len(value)}")
-        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+        return tuple(
+            _coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))
+        )
     if isinstance(tp, types.UnionType):  # pragma: no cover - not used by the tables yet
         return value
     raise ConfigError(f"{where}: unsupported type {tp}")  # pragma: no cover

@@ -41,9 +41,13 @@ class FilterInputs:
     def __post_init__(self) -> None:
         n, m = len(self.gyro_t_ns), len(self.meas_t_ns)
         if self.gyro_dtheta_B_rad.shape != (n, 3):
-            raise ValueError(f"gyro_dtheta_B_rad must be ({n}, 3), got {self.gyro_dtheta_B_rad.shape}")
+            raise ValueError(
+                f"gyro_dtheta_B_rad must be ({n}, 3), got {self.gyro_dtheta_B_rad.shape}"
+            )
         if self.meas_euler_BL_rad.shape != (m, 3):
-            raise ValueError(f"meas_euler_BL_rad must be ({m}, 3), got {self.meas_euler_BL_rad.shape}")
+            raise ValueError(
+                f"meas_euler_BL_rad must be ({m}, 3), got {self.meas_euler_BL_rad.shape}"
+            )
         if self.meas_C_LI.shape != (m, 3, 3):
             raise ValueError(f"meas_C_LI must be ({m}, 3, 3), got {self.meas_C_LI.shape}")
         if self.init_C_LI.shape != (3, 3):

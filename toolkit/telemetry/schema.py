@@ -72,13 +72,20 @@ def _u(unit: str) -> str:
 
 
 def _quat(prefix: str, frame: str, doc: str) -> tuple[FieldSpec, ...]:
-    return tuple(FieldSpec(f"{prefix}_{c}", "1", frame, f"{doc} ({c}, scalar-last)") for c in "xyzw")
+    return tuple(
+        FieldSpec(f"{prefix}_{c}", "1", frame, f"{doc} ({c}, scalar-last)") for c in "xyzw"
+    )
 
 
 GYRO = ChannelSpec(
     topic="/sensors/gyro",
     message="GyroIncrement",
-    fields=_xyz("dtheta", "rad", "B", "rate-integrating gyro angle increment over the gyro period ending at log_time"),
+    fields=_xyz(
+        "dtheta",
+        "rad",
+        "B",
+        "rate-integrating gyro angle increment over the gyro period ending at log_time",
+    ),
     rate="rates.gyro_hz",
     doc="Rate-integrating gyro output phi_k (eq. 1): angle increment, bias, noise and readout error included.",
     required_for_replay=True,
@@ -87,8 +94,15 @@ HORIZON = ChannelSpec(
     topic="/sensors/horizon",
     message="HorizonSensor",
     fields=(
-        FieldSpec("roll_rad", "rad", "B rel. L", "measured roll (3-2-1 Euler angle of B relative to LVLH)"),
-        FieldSpec("pitch_rad", "rad", "B rel. L", "measured pitch (3-2-1 Euler angle of B relative to LVLH)"),
+        FieldSpec(
+            "roll_rad", "rad", "B rel. L", "measured roll (3-2-1 Euler angle of B relative to LVLH)"
+        ),
+        FieldSpec(
+            "pitch_rad",
+            "rad",
+            "B rel. L",
+            "measured pitch (3-2-1 Euler angle of B relative to LVLH)",
+        ),
     ),
     rate="rates.attitude_sensor_hz",
     doc="Horizon sensors: roll and pitch with white noise sigma_roll, sigma_pitch.",
@@ -97,7 +111,11 @@ HORIZON = ChannelSpec(
 SUN = ChannelSpec(
     topic="/sensors/sun",
     message="SunSensor",
-    fields=(FieldSpec("yaw_rad", "rad", "B rel. L", "measured yaw (3-2-1 Euler angle of B relative to LVLH)"),),
+    fields=(
+        FieldSpec(
+            "yaw_rad", "rad", "B rel. L", "measured yaw (3-2-1 Euler angle of B relative to LVLH)"
+        ),
+    ),
     rate="rates.attitude_sensor_hz (no samples in eclipse or outages)",
     doc="Sun sensor: yaw with white noise sigma_yaw; silent in eclipse.",
     required_for_replay=False,
@@ -123,7 +141,15 @@ TRUTH = ChannelSpec(
             FieldSpec("yaw_rad", "rad", "B rel. L", "true yaw"),
         )
         + _xyz("h_total_I", "N m s", "I", "total angular momentum (body + wheels) in ECI")
-        + (FieldSpec("in_eclipse", "1", "-", "true while the sun sensor has no sun (shadow or outage)", "bool"),)
+        + (
+            FieldSpec(
+                "in_eclipse",
+                "1",
+                "-",
+                "true while the sun sensor has no sun (shadow or outage)",
+                "bool",
+            ),
+        )
     ),
     rate="rates.truth_hz",
     doc="Simulation truth; optional for replay (errors, NEES only when present).",
@@ -139,7 +165,12 @@ ONBOARD = ChannelSpec(
             FieldSpec("yaw_rad", "rad", "B rel. L", "estimated yaw"),
         )
         + _xyz("gyro_bias", "rad/s", "B", "estimated gyro bias")
-        + _xyz("omega_BI_B", "rad/s", "B", "rate estimate fed to the controller (low-pass filtered when enabled)")
+        + _xyz(
+            "omega_BI_B",
+            "rad/s",
+            "B",
+            "rate estimate fed to the controller (low-pass filtered when enabled)",
+        )
     ),
     rate="rates.control_hz",
     doc="The estimate that closed the loop (ideal = truth, or the steady-state KF).",
@@ -159,7 +190,9 @@ BY_TOPIC: dict[str, ChannelSpec] = {c.topic: c for c in CHANNELS}
 BY_MESSAGE: dict[str, ChannelSpec] = {c.full_name: c for c in CHANNELS}
 
 #: foreign-schema channels the writer adds for other viewers
-POSE_TOPIC = "/truth/pose"  # foxglove.PoseInFrame: attitude of B in frame "lvlh" (orientation = q_BL)
+POSE_TOPIC = (
+    "/truth/pose"  # foxglove.PoseInFrame: attitude of B in frame "lvlh" (orientation = q_BL)
+)
 EVENTS_TOPIC = "/events"  # foxglove.Log: eclipse entry/exit, outages, start/end
 
 
@@ -272,7 +305,9 @@ def encode_rows(ch: ChannelSpec, values: NDArray[np.float64]) -> NDArray[np.uint
     return out
 
 
-def decode_rows(ch: ChannelSpec, payloads: list[bytes]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+def decode_rows(
+    ch: ChannelSpec, payloads: list[bytes]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Decode payloads into (N, n_fields) float64 and a per-row ``ok`` flag.
 
     Rows that fail to parse (or miss a field) are NaN with ``ok`` False; the
@@ -288,7 +323,9 @@ def decode_rows(ch: ChannelSpec, payloads: list[bytes]) -> tuple[NDArray[np.floa
     fixed = lengths == lay.size
     if fixed.any():
         idx = np.flatnonzero(fixed)
-        raw = np.frombuffer(b"".join(payloads[i] for i in idx), dtype=np.uint8).reshape(-1, lay.size)
+        raw = np.frombuffer(b"".join(payloads[i] for i in idx), dtype=np.uint8).reshape(
+            -1, lay.size
+        )
         tags_ok = np.all(raw[:, lay.tag_mask] == lay.template[lay.tag_mask], axis=1)
         good = idx[tags_ok]
         rg = raw[tags_ok]
@@ -322,7 +359,6 @@ def encode_one(ch: ChannelSpec, values: list[float]) -> bytes:
     for f, v in zip(ch.fields, values, strict=True):
         kw[f.name] = bool(v) if f.kind == "bool" else float(v)
     return cls(**kw).SerializeToString()
-
 
 
 @dataclass(slots=True)
