@@ -1,0 +1,718 @@
+"""Replay: recording -> both filters on the same sensors -> errors, consistency -> .rrd, Parquet, summary.
+
+The filters see only the sensor and navigation channels; truth, when the
+recording has it, is used only to score them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+from numpy.typing import NDArray
+
+from toolkit import DEG, NS_PER_S, __version__
+from toolkit import rotations as rot
+from toolkit.config import FilterConfig, filter_config, scenario_from_toml
+from toolkit.errors import EXIT_DAMAGED, EXIT_OK, ConfigError, InputError
+from toolkit.estimators.types import FilterInputs, FilterOutput
+from toolkit.telemetry import schema
+from toolkit.telemetry.schema import ChannelData
+
+AXES = ("roll", "pitch", "yaw")
+FILTER_LABELS = {"sskf": "Steady-state KF", "ekf": "EKF"}
+REQUIRED = (schema.GYRO.topic, schema.HORIZON.topic, schema.NAVIGATION.topic)
+
+
+# --- sensors -> filter inputs ---------------------------------------------------------------
+
+
+def _interp_nav_C_LI(nav: ChannelData, t_ns: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """LVLH ``C_LI`` at ``t_ns`` from navigation samples.
+
+    Exact where a navigation sample has the same time; otherwise cubic Hermite
+    interpolation of r with v as its derivative (and linear v), which keeps a
+    1 Hz circular-orbit solution to well under a micro-radian. Times outside
+    the navigation span are flagged ``False`` (not extrapolated).
+    """
+    tn = nav.t_ns
+    r = nav.cols("r_x_m", "r_y_m", "r_z_m")
+    v = nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")
+    ok = (t_ns >= tn[0]) & (t_ns <= tn[-1])
+    idx = np.searchsorted(tn, t_ns)
+    exact = (idx < len(tn)) & (tn[np.minimum(idx, len(tn) - 1)] == t_ns)
+    r_out = np.empty((len(t_ns), 3))
+    v_out = np.empty((len(t_ns), 3))
+    j = np.minimum(idx, len(tn) - 1)
+    r_out[exact], v_out[exact] = r[j[exact]], v[j[exact]]
+    need = ok & ~exact
+    if need.any():
+        i1 = np.clip(idx[need], 1, len(tn) - 1)
+        i0 = i1 - 1
+        h = (tn[i1] - tn[i0]) * 1e-9
+        s = ((t_ns[need] - tn[i0]) * 1e-9 / h)[:, None]
+        h = h[:, None]
+        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+        r_out[need] = h00 * r[i0] + h10 * h * v[i0] + h01 * r[i1] + h11 * h * v[i1]
+        v_out[need] = (1 - s) * v[i0] + s * v[i1]
+    c = np.full((len(t_ns), 3, 3), np.nan)
+    if ok.any():
+        c[ok] = rot.lvlh_dcm(r_out[ok], v_out[ok])
+    return c, ok
+
+
+def filter_inputs_from_channels(
+    channels: Mapping[str, ChannelData], *, notes: list[str] | None = None
+) -> FilterInputs:
+    """Build the filters' inputs from the sensor and navigation channels only.
+
+    Measurement epochs are the union of horizon- and sun-sensor times; an axis
+    without a sample at an epoch is NaN (yaw in eclipse). Epochs outside the
+    navigation span are dropped and counted in ``notes``.
+    """
+    notes = notes if notes is not None else []
+    gyro = channels[schema.GYRO.topic]
+    hor = channels[schema.HORIZON.topic]
+    nav = channels[schema.NAVIGATION.topic]
+    sun = channels.get(schema.SUN.topic)
+    t_sun = sun.t_ns if sun is not None else np.zeros(0, dtype=np.int64)
+    t_meas = np.union1d(hor.t_ns, t_sun)
+    euler = np.full((len(t_meas), 3), np.nan)
+    ih = np.searchsorted(t_meas, hor.t_ns)
+    euler[ih, 0] = hor.col("roll_rad")
+    euler[ih, 1] = hor.col("pitch_rad")
+    if sun is not None and len(sun):
+        euler[np.searchsorted(t_meas, sun.t_ns), 2] = sun.col("yaw_rad")
+    c_li, ok = _interp_nav_C_LI(nav, t_meas)
+    if not ok.all():
+        notes.append(
+            f"{int((~ok).sum())} attitude-sensor epochs outside the navigation span were not used"
+        )
+    if len(nav) == 0:
+        raise InputError(f"channel {schema.NAVIGATION.topic} has no samples; replay needs navigation")
+    init = rot.lvlh_dcm(nav.cols("r_x_m", "r_y_m", "r_z_m")[0], nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")[0])
+    return FilterInputs(
+        gyro_t_ns=gyro.t_ns,
+        gyro_dtheta_B_rad=gyro.cols("dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad"),
+        meas_t_ns=t_meas[ok],
+        meas_euler_BL_rad=euler[ok],
+        meas_C_LI=c_li[ok],
+        init_C_LI=init,
+    )
+
+
+# --- scoring against truth ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FilterEvaluation:
+    """A filter's output sampled on the evaluation grid (truth times, or sensor times without truth).
+
+    t_ns (T,); sigma_att_rad, sigma_bias_rad_s, bias_B_rad_s, est_euler_BL_rad (T,3);
+    err_att_rad (T,3) body-frame small-angle error (roll, pitch, yaw axes),
+    err_angle_rad (T,), err_bias_rad_s (T,3) - None without truth;
+    nees_t_ns (K,), nees (K,) 6-dof [attitude, bias] and nees_att (K,) 3-dof at sensor epochs
+    with truth.
+    """
+
+    name: str
+    t_ns: NDArray[np.int64]
+    sigma_att_rad: NDArray[np.float64]
+    sigma_bias_rad_s: NDArray[np.float64]
+    bias_B_rad_s: NDArray[np.float64]
+    q_BI: NDArray[np.float64]
+    est_euler_BL_rad: NDArray[np.float64]
+    err_att_rad: NDArray[np.float64] | None
+    err_angle_rad: NDArray[np.float64] | None
+    err_bias_rad_s: NDArray[np.float64] | None
+    nees_t_ns: NDArray[np.int64] | None
+    nees: NDArray[np.float64] | None
+    nees_att: NDArray[np.float64] | None
+
+
+def _sample_index(t_out: NDArray[np.int64], t_at: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Index of the latest output at or before each time (-1 where none)."""
+    return np.searchsorted(t_out, t_at, side="right") - 1
+
+
+def evaluate_filter(
+    out: FilterOutput,
+    channels: Mapping[str, ChannelData],
+    inputs: FilterInputs,
+) -> FilterEvaluation:
+    """Sample a filter's output at the truth times (or sensor epochs) and score it against truth."""
+    truth = channels.get(schema.TRUTH.topic)
+    has_truth = truth is not None and len(truth) > 0
+    t_eval = truth.t_ns if has_truth else inputs.meas_t_ns
+    idx = _sample_index(out.t_ns, t_eval)
+    keep = idx >= 0
+    t_eval, idx = t_eval[keep], idx[keep]
+    q_est = out.q_BI[idx]
+    c_est = rot.quat_to_dcm(q_est)
+    nav = channels[schema.NAVIGATION.topic]
+    c_li, ok_nav = _interp_nav_C_LI(nav, t_eval)
+    est_euler = np.full((len(t_eval), 3), np.nan)
+    if ok_nav.any():
+        est_euler[ok_nav] = rot.dcm_to_euler321(c_est[ok_nav] @ np.swapaxes(c_li[ok_nav], -1, -2))
+    err_att = err_angle = err_bias = nees_t = nees6 = nees3 = None
+    if has_truth:
+        tq = truth.cols("q_BI_x", "q_BI_y", "q_BI_z", "q_BI_w")[keep]
+        c_true = rot.quat_to_dcm(tq)
+        err_att = rot.attitude_error_B(c_est, c_true)
+        err_angle = np.linalg.norm(err_att, axis=1)
+        err_bias = out.bias_B_rad_s[idx] - truth.cols("gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s")[keep]
+        # NEES at sensor epochs that have truth, against the filter's covariance after the epoch
+        common, i_meas, i_truth = np.intersect1d(inputs.meas_t_ns, t_eval, return_indices=True)
+        if len(common):
+            x = np.concatenate([err_att[i_truth], err_bias[i_truth]], axis=1)
+            cov = out.cov_post[i_meas]
+            good = np.all(np.isfinite(cov.reshape(len(cov), -1)), axis=1)
+            nees6 = np.full(len(common), np.nan)
+            nees3 = np.full(len(common), np.nan)
+            if good.any():
+                nees6[good] = np.einsum("ni,ni->n", x[good], np.linalg.solve(cov[good], x[good][..., None])[..., 0])
+                xa = x[good, :3]
+                nees3[good] = np.einsum("ni,ni->n", xa, np.linalg.solve(cov[good][:, :3, :3], xa[..., None])[..., 0])
+            nees_t = common
+    return FilterEvaluation(
+        name=out.name,
+        t_ns=t_eval,
+        sigma_att_rad=out.sigma_att_rad[idx],
+        sigma_bias_rad_s=out.sigma_bias_rad_s[idx],
+        bias_B_rad_s=out.bias_B_rad_s[idx],
+        q_BI=q_est,
+        est_euler_BL_rad=est_euler,
+        err_att_rad=err_att,
+        err_angle_rad=err_angle,
+        err_bias_rad_s=err_bias,
+        nees_t_ns=nees_t,
+        nees=nees6,
+        nees_att=nees3,
+    )
+
+
+# --- replay -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ReplayOptions:
+    filters: tuple[str, ...] = ("sskf", "ekf")
+    t_update_s: float | None = None
+    rrd_path: Path | None = None
+    parquet_path: Path | None = None
+    summary_json_path: Path | None = None
+    progress: bool = False
+    filter_overrides: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(slots=True, kw_only=True)
+class ReplayResult:
+    path: Path
+    summary: dict[str, Any]
+    outputs: dict[str, FilterOutput]
+    evaluations: dict[str, FilterEvaluation]
+    inputs: FilterInputs
+    filter_config: FilterConfig
+    tables: dict[str, pl.DataFrame]
+    exit_code: int
+    rrd_path: Path | None = None
+
+
+def _resolve_filter_config(data: Any, opts: ReplayOptions, path: Path, gyro: ChannelData) -> FilterConfig:
+    cfg = getattr(data, "filter_config", None)
+    if cfg is None and data.scenario_toml:
+        cfg = filter_config(scenario_from_toml(data.scenario_toml, f"{path} (scenario metadata)"))
+    if cfg is None:
+        raise InputError(
+            f"{path}: no filter settings (metadata record 'toolkit.filter' or a scenario); "
+            "import the data with `toolkit import --mapping ...` so the recording carries them"
+        )
+    over = dict(opts.filter_overrides)
+    if opts.t_update_s is not None:
+        over["t_update_s"] = float(opts.t_update_s)
+    if len(gyro) > 1:
+        dt = float(np.median(np.diff(gyro.t_ns))) * 1e-9
+        if abs(dt - cfg.t_gyro_s) > 1e-6 * cfg.t_gyro_s + 1e-9:
+            over.setdefault("t_gyro_s", dt)
+    if over:
+        import dataclasses
+
+        try:
+            cfg = dataclasses.replace(cfg, **over)
+        except TypeError as exc:
+            raise ConfigError(f"filter settings: {exc}") from None
+    return cfg
+
+
+def run_filters(inputs: FilterInputs, cfg: FilterConfig, names: tuple[str, ...]) -> dict[str, FilterOutput]:
+    """Run the requested filters on the same inputs."""
+    from toolkit.estimators.ekf import run_ekf
+    from toolkit.estimators.sskf import run_sskf
+
+    runners = {"sskf": run_sskf, "ekf": run_ekf}
+    out = {}
+    for n in names:
+        if n not in runners:
+            raise ConfigError(f"--filters: unknown filter '{n}'; choose from sskf, ekf")
+        out[n] = runners[n](inputs, cfg)[0]
+    return out
+
+
+def _eclipse_mask(channels: Mapping[str, ChannelData], t_ns: NDArray[np.int64]) -> NDArray[np.bool_]:
+    truth = channels.get(schema.TRUTH.topic)
+    if truth is not None and len(truth):
+        i = np.clip(_sample_index(truth.t_ns, t_ns), 0, len(truth) - 1)
+        return truth.col("in_eclipse")[i] > 0.5
+    sun = channels.get(schema.SUN.topic)
+    hor = channels[schema.HORIZON.topic]
+    # without truth: epochs with a horizon sample but no sun sample are "no sun"
+    has_sun = np.isin(t_ns, sun.t_ns) if sun is not None else np.zeros(len(t_ns), bool)
+    return np.isin(t_ns, hor.t_ns) & ~has_sun
+
+
+def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayResult:
+    """Replay ``path`` through the requested filters; write the .rrd/Parquet/JSON asked for."""
+    from toolkit.analysis import consistency, metrics
+    from toolkit.telemetry.reader import read_recording, require_channels
+
+    opts = opts or ReplayOptions()
+    path = Path(path)
+    data = read_recording(path)
+    require_channels(data, REQUIRED)
+    ch = data.channels
+    notes: list[str] = []
+    inputs = filter_inputs_from_channels(ch, notes=notes)
+    cfg = _resolve_filter_config(data, opts, path, ch[schema.GYRO.topic])
+    outputs = run_filters(inputs, cfg, opts.filters)
+    evals = {n: evaluate_filter(o, ch, inputs) for n, o in outputs.items()}
+    has_truth = schema.TRUTH.topic in ch and len(ch[schema.TRUTH.topic]) > 0
+
+    # steady-state window from the data (the first filter with errors decides; both are reported)
+    window = None
+    t0_s = inputs.gyro_t_ns[0] * 1e-9 if len(inputs.gyro_t_ns) else 0.0
+    first = next(iter(evals.values()))
+    t_eval_s = first.t_ns * 1e-9
+    sunlit = ~_eclipse_mask(ch, first.t_ns)
+    if has_truth:
+        wins = [
+            consistency.steady_state_window(e.t_ns * 1e-9, e.err_att_rad, e.sigma_att_rad)
+            for e in evals.values()
+        ]
+        wins = [w for w in wins if w is not None]
+        if wins:
+            window = (max(w[0] for w in wins), min(w[1] for w in wins))
+    if window is None and len(t_eval_s):
+        # without truth (or no convergence found): the second half of the run
+        window = (float(t_eval_s[0] + 0.5 * (t_eval_s[-1] - t_eval_s[0])), float(t_eval_s[-1]))
+
+    summary_filters: dict[str, Any] = {}
+    for n, e in evals.items():
+        o = outputs[n]
+        in_win = (e.t_ns * 1e-9 >= window[0]) & (e.t_ns * 1e-9 <= window[1]) & sunlit
+        meas_in_win = (inputs.meas_t_ns * 1e-9 >= window[0]) & (inputs.meas_t_ns * 1e-9 <= window[1])
+        nees_mask = None
+        if e.nees_t_ns is not None:
+            nees_mask = (e.nees_t_ns * 1e-9 >= window[0]) & (e.nees_t_ns * 1e-9 <= window[1])
+        summary_filters[n] = metrics.filter_summary(
+            err_att_rad=None if e.err_att_rad is None else e.err_att_rad[in_win],
+            sigma_att_rad=e.sigma_att_rad[in_win],
+            nees=None if e.nees is None else e.nees[nees_mask],
+            nis=o.nis[meas_in_win],
+            nis_dof=o.nis_dof[meas_in_win],
+            rejected=o.rejected,
+        )
+        summary_filters[n]["label"] = FILTER_LABELS[n]
+        if e.err_att_rad is not None:
+            summary_filters[n]["transient_s"] = {
+                ax: _maybe(consistency.transient_time(e.t_ns * 1e-9 - t0_s, e.err_att_rad[:, i], e.sigma_att_rad[:, i]))
+                for i, ax in enumerate(AXES)
+            }
+            summary_filters[n]["rms_bias_error_deg_s"] = {
+                ax: float(np.sqrt(np.mean(e.err_bias_rad_s[in_win, i] ** 2)) / DEG) for i, ax in enumerate(AXES)
+            }
+        if n == "sskf":
+            from toolkit.estimators.steady_state import steady_state
+
+            ss = steady_state(cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, np.asarray(cfg.sigma_n), cfg.t_update_s)
+            summary_filters[n]["analytic_sigma_post_deg"] = {
+                ax: float(np.sqrt(ss.p_theta_post[i]) / DEG) for i, ax in enumerate(AXES)
+            }
+            summary_filters[n]["analytic_sigma_prior_deg"] = {
+                ax: float(np.sqrt(ss.p_theta_prior[i]) / DEG) for i, ax in enumerate(AXES)
+            }
+    report = data.report
+    lost = int(sum(sum(v.values()) for v in report.dropped_per_topic.values()))
+    summary = {
+        "recording": str(path),
+        "toolkit_version": __version__,
+        "duration_s": float((inputs.gyro_t_ns[-1] - inputs.gyro_t_ns[0]) / NS_PER_S) if len(inputs.gyro_t_ns) else 0.0,
+        "truth": bool(has_truth),
+        "steady_state_window_s": [float(window[0]), float(window[1])] if window else None,
+        "steady_state_window_rule": "from the data: see toolkit.analysis.consistency.steady_state_window; "
+        "eclipse epochs excluded from the statistics",
+        "t_update_s": cfg.t_update_s,
+        "eclipse_time_s": float(np.sum(~sunlit) * (np.median(np.diff(t_eval_s)) if len(t_eval_s) > 1 else 0.0)),
+        "filters": summary_filters,
+        "input": {
+            "messages": int(data.total_messages),
+            "messages_per_topic": dict(report.messages_per_topic),
+            "lost_messages": lost,
+            "dropped_per_topic": {k: dict(v) for k, v in report.dropped_per_topic.items()},
+            "damaged": bool(report.damaged),
+            "damage": list(report.damage),
+            "issues": list(report.issues) + notes,
+            "unknown_topics": dict(report.unknown_topics),
+        },
+    }
+    tables = {n: _table(n, evals[n], outputs[n], inputs) for n in outputs}
+    result = ReplayResult(
+        path=path,
+        summary=summary,
+        outputs=outputs,
+        evaluations=evals,
+        inputs=inputs,
+        filter_config=cfg,
+        tables=tables,
+        exit_code=EXIT_DAMAGED if report.damaged else EXIT_OK,
+    )
+    if opts.parquet_path is not None:
+        _atomic_parquet(pl.concat(list(tables.values()), how="diagonal"), Path(opts.parquet_path))
+    if opts.summary_json_path is not None:
+        _atomic_text(json.dumps(summary, indent=2, allow_nan=False, default=_json_default), Path(opts.summary_json_path))
+    if opts.rrd_path is not None:
+        from toolkit.viz.rerun_log import write_replay_rrd
+
+        write_replay_rrd(Path(opts.rrd_path), build_products(result, data))
+        result.rrd_path = Path(opts.rrd_path)
+    return result
+
+
+def _maybe(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    raise TypeError(type(o))
+
+
+def _table(name: str, e: FilterEvaluation, o: FilterOutput, inputs: FilterInputs) -> pl.DataFrame:
+    """Long-format table of one filter on the evaluation grid (SI units, degrees where named)."""
+    cols: dict[str, Any] = {
+        "filter": [name] * len(e.t_ns),
+        "t_ns": e.t_ns,
+        "t_s": e.t_ns * 1e-9,
+    }
+    for i, ax in enumerate(AXES):
+        cols[f"est_{ax}_rad"] = e.est_euler_BL_rad[:, i]
+        cols[f"sigma_{ax}_rad"] = e.sigma_att_rad[:, i]
+        cols[f"bias_{'xyz'[i]}_rad_s"] = e.bias_B_rad_s[:, i]
+        cols[f"sigma_bias_{'xyz'[i]}_rad_s"] = e.sigma_bias_rad_s[:, i]
+        if e.err_att_rad is not None:
+            cols[f"err_{ax}_rad"] = e.err_att_rad[:, i]
+            cols[f"err_bias_{'xyz'[i]}_rad_s"] = e.err_bias_rad_s[:, i]
+    for c, k in zip("xyzw", range(4), strict=True):
+        cols[f"q_BI_{c}"] = e.q_BI[:, k]
+    if e.err_angle_rad is not None:
+        cols["err_angle_rad"] = e.err_angle_rad
+    df = pl.DataFrame(cols)
+    # NIS per sensor epoch, joined on time (null where the epoch is not on the grid)
+    nis = pl.DataFrame(
+        {
+            "t_ns": inputs.meas_t_ns,
+            "nis": o.nis,
+            "nis_dof": o.nis_dof.astype(np.int64),
+            "correction": o.meas_used,
+            **{f"innovation_{ax}_rad": o.innovation_rad[:, i] for i, ax in enumerate(AXES)},
+            **{f"rejected_{ax}": o.rejected[:, i] for i, ax in enumerate(AXES)},
+        }
+    )
+    df = df.join(nis, on="t_ns", how="left")
+    if e.nees_t_ns is not None:
+        df = df.join(pl.DataFrame({"t_ns": e.nees_t_ns, "nees": e.nees, "nees_att": e.nees_att}), on="t_ns", how="left")
+    return df
+
+
+def _atomic_bytes_writer(path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def _atomic_parquet(df: pl.DataFrame, path: Path) -> None:
+    tmp = _atomic_bytes_writer(path)
+    try:
+        df.write_parquet(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _atomic_text(text: str, path: Path) -> None:
+    tmp = _atomic_bytes_writer(path)
+    try:
+        tmp.write_text(text + "\n")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+# --- products for the Rerun recording ---------------------------------------------------------
+
+
+def build_products(result: ReplayResult, data: Any):
+    """Everything the .rrd shows, as arrays (see toolkit.viz.products)."""
+    from toolkit.analysis import consistency
+    from toolkit.viz.products import FilterProducts, ReplayProducts
+
+    ch = data.channels
+    inputs = result.inputs
+    cfg = result.filter_config
+    fps = []
+    for n, e in result.evaluations.items():
+        o = result.outputs[n]
+        analytic_post = analytic_prior = None
+        if n == "sskf":
+            from toolkit.estimators.steady_state import steady_state
+
+            ss = steady_state(cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, np.asarray(cfg.sigma_n), cfg.t_update_s)
+            analytic_post = np.sqrt(ss.p_theta_post)
+            analytic_prior = np.sqrt(ss.p_theta_prior)
+        dofs = sorted({int(d) for d in np.unique(o.nis_dof) if d > 0})
+        fps.append(
+            FilterProducts(
+                name=n,
+                label=FILTER_LABELS[n],
+                t_ns=e.t_ns,
+                sigma_att_rad=e.sigma_att_rad,
+                sigma_bias_rad_s=e.sigma_bias_rad_s,
+                est_euler_BL_rad=e.est_euler_BL_rad,
+                bias_B_rad_s=e.bias_B_rad_s,
+                err_att_rad=e.err_att_rad,
+                err_angle_rad=e.err_angle_rad,
+                err_bias_rad_s=e.err_bias_rad_s,
+                analytic_sigma_post_rad=analytic_post,
+                analytic_sigma_prior_rad=analytic_prior,
+                nees_t_ns=e.nees_t_ns,
+                nees=e.nees,
+                nees_dof=6,
+                nees_bounds=consistency.chi2_bounds(6, 1, 0.95),
+                nis_t_ns=inputs.meas_t_ns,
+                nis=o.nis,
+                nis_dof=o.nis_dof,
+                nis_bounds={d: consistency.chi2_bounds(d, 1, 0.95) for d in dofs},
+                innovation_rad=o.innovation_rad,
+                innovation_sigma_rad=o.innovation_sigma_rad,
+                rejected=o.rejected,
+            )
+        )
+    truth = ch.get(schema.TRUTH.topic)
+    has_truth = truth is not None and len(truth) > 0
+    meas_err = None
+    if has_truth:
+        i = _sample_index(truth.t_ns, inputs.meas_t_ns)
+        exact = (i >= 0) & (truth.t_ns[np.maximum(i, 0)] == inputs.meas_t_ns)
+        true_euler = truth.cols("roll_rad", "pitch_rad", "yaw_rad")[np.maximum(i, 0)]
+        meas_err = np.where(exact[:, None], _wrap(inputs.meas_euler_BL_rad - true_euler), np.nan)
+    act = ch.get(schema.ACTUATORS.topic)
+    h_rel = None
+    if has_truth:
+        h = truth.cols("h_total_I_x_Nms", "h_total_I_y_Nms", "h_total_I_z_Nms")
+        h0 = np.linalg.norm(h[0])
+        h_rel = np.linalg.norm(h - h[0], axis=1) / h0 if h0 > 0 else np.zeros(len(h))
+    s = result.summary
+    props = {
+        "recording": str(result.path.name),
+        "toolkit_version": __version__,
+        "truth": str(s["truth"]),
+        "filters": ",".join(result.outputs),
+        "t_update_s": repr(cfg.t_update_s),
+        "t_gyro_s": repr(cfg.t_gyro_s),
+        "sigma_v_rad_sqrt_s": repr(cfg.sigma_v),
+        "sigma_u_rad_s_sqrt_s": repr(cfg.sigma_u),
+        "sigma_e_rad": repr(cfg.sigma_e),
+        "sigma_n_deg": ",".join(f"{x / DEG:.6g}" for x in cfg.sigma_n),
+        "steady_state_window_s": str(s["steady_state_window_s"]),
+    }
+    return ReplayProducts(
+        recording=str(result.path.name),
+        properties=props,
+        scenario_toml=data.scenario_toml,
+        filters=fps,
+        steady_state_window_s=tuple(s["steady_state_window_s"]) if s["steady_state_window_s"] else None,
+        meas_t_ns=inputs.meas_t_ns,
+        meas_error_rad=meas_err,
+        truth_t_ns=truth.t_ns if has_truth else None,
+        eclipse=(truth.col("in_eclipse") > 0.5) if has_truth else None,
+        pointing_error_rad=truth.cols("roll_rad", "pitch_rad", "yaw_rad") if has_truth else None,
+        h_total_I=truth.cols("h_total_I_x_Nms", "h_total_I_y_Nms", "h_total_I_z_Nms") if has_truth else None,
+        h_total_rel_change=h_rel,
+        truth_q_BL=_truth_q_BL(truth, ch) if has_truth else None,
+        control_t_ns=act.t_ns if act is not None and len(act) else None,
+        torque_B_Nm=act.cols("torque_x_Nm", "torque_y_Nm", "torque_z_Nm") if act is not None and len(act) else None,
+        wheel_momentum_B_Nms=act.cols("wheel_momentum_x_Nms", "wheel_momentum_y_Nms", "wheel_momentum_z_Nms")
+        if act is not None and len(act)
+        else None,
+        summary_table=summary_markdown(result.summary),
+    )
+
+
+def _truth_q_BL(truth: ChannelData, ch: Mapping[str, ChannelData]) -> NDArray[np.float64]:
+    return rot.dcm_to_quat(rot.euler321_to_dcm(truth.cols("roll_rad", "pitch_rad", "yaw_rad")))
+
+
+def _wrap(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+# --- human-readable summary ------------------------------------------------------------------------
+
+
+def summary_rows(summary: Mapping[str, Any]) -> list[list[str]]:
+    rows = []
+    for n, f in summary["filters"].items():
+        for ax in AXES:
+            rms = f.get("rms_error_deg", {}) or {}
+            rows.append(
+                [
+                    f.get("label", n),
+                    ax,
+                    _fmt(rms.get(ax)),
+                    _fmt(f["sigma_deg"][ax]),
+                    _fmt_ratio(rms.get(ax), f["sigma_deg"][ax]),
+                    _pct(f.get("within_1sigma", {}) and f["within_1sigma"].get(ax)),
+                    _pct(f.get("within_3sigma", {}) and f["within_3sigma"].get(ax)),
+                ]
+            )
+    return rows
+
+
+def _fmt(x: float | None) -> str:
+    return "-" if x is None else f"{x:.5f}"
+
+
+def _fmt_ratio(a: float | None, b: float | None) -> str:
+    return "-" if a is None or not b else f"{a / b:.2f}"
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None or x == {} else f"{100 * x:.0f} %"
+
+
+HEADER = ["filter", "axis", "RMS error (deg)", "reported 1σ (deg)", "RMS/σ", "within 1σ", "within 3σ"]
+
+
+def summary_markdown(summary: Mapping[str, Any]) -> str:
+    w = summary["steady_state_window_s"]
+    lines = [
+        f"# Replay of {Path(summary['recording']).name}",
+        "",
+        f"Steady-state window {w[0]:.0f}–{w[1]:.0f} s (found from the data); T_up = {summary['t_update_s']:g} s; "
+        f"truth: {'yes' if summary['truth'] else 'no'}.",
+        "",
+        "| " + " | ".join(HEADER) + " |",
+        "|" + "---|" * len(HEADER),
+    ]
+    lines += ["| " + " | ".join(r) + " |" for r in summary_rows(summary)]
+    lines.append("")
+    for n, f in summary["filters"].items():
+        lines.append(
+            f"- {f.get('label', n)}: mean NEES {_fmt(f.get('nees_mean'))}, mean NIS {_fmt(f.get('nis_mean'))}, "
+            f"rejected measurements {f.get('rejected_measurements', 0)}"
+        )
+    inp = summary["input"]
+    lines.append(f"- input: {inp['messages']:,} messages, {inp['lost_messages']:,} lost, damaged: {inp['damaged']}")
+    return "\n".join(lines)
+
+
+def print_summary(result: ReplayResult) -> None:
+    """The readable table on stdout."""
+    from rich.console import Console
+    from rich.table import Table
+
+    s = result.summary
+    c = Console()
+    w = s["steady_state_window_s"]
+    t = Table(
+        title=f"{result.path.name}: steady state {w[0]:.0f}–{w[1]:.0f} s, T_up {s['t_update_s']:g} s",
+        show_edge=False,
+    )
+    for h in HEADER:
+        t.add_column(h, justify="right" if "(" in h or "σ" in h else "left")
+    for r in summary_rows(s):
+        t.add_row(*r)
+    c.print(t)
+    for n, f in s["filters"].items():
+        c.print(
+            f"{f.get('label', n)}: mean NEES {_fmt(f.get('nees_mean'))}  mean NIS {_fmt(f.get('nis_mean'))}  "
+            f"rejected {f.get('rejected_measurements', 0)}"
+        )
+    inp = s["input"]
+    if inp["damaged"] or inp["lost_messages"] or inp["issues"]:
+        c.print(f"[yellow]input: {inp['lost_messages']:,} messages lost; damaged: {inp['damaged']}[/]")
+        for line in inp["damage"] + inp["issues"]:
+            c.print(f"  [yellow]- {line}[/]")
+    if result.rrd_path is not None:
+        c.print(f"wrote {result.rrd_path}  (view: toolkit view {result.rrd_path})")
+
+
+# --- demo ---------------------------------------------------------------------------------------------
+
+
+DEMO_ORBITS = 4
+DEMO_OUTAGE_ORBIT = 2.0  # the 1,800 s sun-sensor outage starts after two orbits
+
+
+def demo_scenario(duration_s: float | None = None, seed: int | None = None):
+    """The paper's scenario for the demo: four orbits, the 1,800 s eclipse case in the third."""
+    from toolkit.config import load_scenario
+
+    base = load_scenario("paper")
+    period = base.orbit.period_s
+    dur = float(duration_s) if duration_s is not None else math.ceil(DEMO_ORBITS * period)
+    t0 = DEMO_OUTAGE_ORBIT * period
+    outages = [[t0, t0 + 1800.0]] if t0 + 1800.0 < dur else []
+    over: dict[str, Any] = {"duration_s": dur, "name": "demo"}
+    if seed is not None:
+        over["seed"] = int(seed)
+    return load_scenario("paper", scenario=over, sun={"sun_sensor_outages_s": outages})
+
+
+def run_demo(*, out_dir: Path, duration_s: float | None = None, seed: int | None = None, progress: bool = True) -> int:
+    """Simulate the paper's scenario, replay it through both filters, write demo.mcap and demo.rrd."""
+    from rich.console import Console
+
+    from toolkit.flight import print_sim_summary, simulate_recording
+
+    out_dir = Path(out_dir)
+    scen = demo_scenario(duration_s, seed)
+    mcap_path = out_dir / "demo.mcap"
+    rrd_path = out_dir / "demo.rrd"
+    ss = simulate_recording(scen, mcap_path, progress=progress)
+    print_sim_summary(ss)
+    result = replay_recording(
+        mcap_path,
+        ReplayOptions(
+            rrd_path=rrd_path,
+            parquet_path=out_dir / "demo.parquet",
+            summary_json_path=out_dir / "demo.summary.json",
+            progress=progress,
+        ),
+    )
+    print_summary(result)
+    Console().print(
+        f"\nView it: [bold]toolkit view {rrd_path}[/] (add --web on a machine without a display, "
+        "then open the printed http://127.0.0.1 URL)"
+    )
+    return result.exit_code
