@@ -449,7 +449,11 @@ def build_channels(
                 f"attitude sensor: {n_drop} samples dropped (reference lost at that time)"
             )
     else:
-        assert sensor_t_ns is not None and sensor_euler is not None
+        if sensor_t_ns is None or sensor_euler is None:
+            raise ConfigError(
+                f'{mapping.where}: [attitude_sensor].source = "columns" is for tables; '
+                'for this input use source = "synthesized"'
+            )
         s_t, s_eul = sensor_t_ns, sensor_euler
         metadata["import.attitude_sensor"] = "measured: from the input's own attitude columns"
     hz = np.all(np.isfinite(s_eul[:, :2]), axis=1)

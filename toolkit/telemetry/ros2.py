@@ -1,0 +1,266 @@
+"""ROS 2 MCAP (CDR-encoded messages) -> toolkit recording channels.
+
+Channels used:
+
+- ``sensor_msgs/msg/Imu``: ``angular_velocity`` (rad/s, body frame) integrated to
+  angle increments (trapezoid unless the mapping's ``[gyro].integration`` says
+  otherwise);
+- ``geometry_msgs/msg/QuaternionStamped`` or ``geometry_msgs/msg/PoseStamped``:
+  the reference orientation (ROS orientations are the body relative to
+  ``header.frame_id``, i.e. the toolkit's ``q_BI``, already scalar-last), used
+  for the synthesized attitude sensor and as truth. Setting
+  ``[ros2].reference_topic`` to the IMU topic uses the Imu's own ``orientation``
+  (where ``orientation_covariance[0] != -1``).
+
+The messages are decoded here rather than through mcap-ros2-support: each is a
+few fixed-layout fields after a ``std_msgs/Header`` (int32 sec, uint32 nanosec,
+string frame_id), in plain CDR (XCDR1, little or big endian, 8-byte alignment
+of float64 counted from the end of the 4-byte encapsulation header).
+``header.stamp`` gives the sample time (``[ros2].time_source = "log_time"``
+uses the MCAP log time instead); times are int64 ns relative to the earliest one.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+
+from toolkit.errors import InputError
+from toolkit.telemetry.importer import (
+    ImportResult,
+    Mapping_,
+    base_metadata,
+    build_channels,
+    rates_to_increments,
+)
+
+IMU = "sensor_msgs/msg/Imu"
+QUAT_STAMPED = "geometry_msgs/msg/QuaternionStamped"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+REFERENCE_TYPES = (QUAT_STAMPED, POSE_STAMPED)
+
+
+class CdrError(ValueError):
+    """A payload that is not the expected plain-CDR message."""
+
+
+def _body(data: bytes) -> tuple[memoryview, str]:
+    if len(data) < 4:
+        raise CdrError("shorter than the CDR encapsulation header")
+    kind = data[1]
+    if data[0] != 0 or kind not in (0, 1):
+        raise CdrError(f"encapsulation {data[0]:#04x}{kind:02x} is not plain CDR (XCDR1)")
+    return memoryview(data)[4:], "<" if kind == 1 else ">"
+
+
+def _after_header(body: memoryview, end: str) -> tuple[int, int]:
+    """(stamp in ns, offset just after std_msgs/Header) of a CDR body."""
+    if len(body) < 12:
+        raise CdrError("truncated header")
+    sec, nsec, slen = struct.unpack_from(end + "iII", body, 0)
+    pos = 12 + slen
+    if slen > len(body) - 12:
+        raise CdrError("frame_id runs past the end")
+    return sec * 1_000_000_000 + nsec, pos
+
+
+def _doubles(body: memoryview, end: str, pos: int, n: int) -> tuple[float, ...]:
+    pos = (pos + 7) & ~7  # float64 aligned to 8 from the body start
+    if pos + 8 * n > len(body):
+        raise CdrError("truncated message")
+    return struct.unpack_from(f"{end}{n}d", body, pos)
+
+
+def decode_imu(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...], float]:
+    """(stamp ns, angular_velocity (3,), orientation xyzw (4,), orientation_covariance[0])."""
+    body, end = _body(data)
+    stamp, pos = _after_header(body, end)
+    v = _doubles(body, end, pos, 4 + 9 + 3)
+    return stamp, v[13:16], v[0:4], v[4]
+
+
+def decode_quaternion_stamped(data: bytes) -> tuple[int, tuple[float, ...]]:
+    """(stamp ns, quaternion xyzw)."""
+    body, end = _body(data)
+    stamp, pos = _after_header(body, end)
+    return stamp, _doubles(body, end, pos, 4)
+
+
+def decode_pose_stamped(data: bytes) -> tuple[int, tuple[float, ...]]:
+    """(stamp ns, orientation xyzw); the position is not used."""
+    body, end = _body(data)
+    stamp, pos = _after_header(body, end)
+    return stamp, _doubles(body, end, pos, 7)[3:7]
+
+
+def mcap_schema_encodings(path: Path) -> set[str]:
+    """Schema encodings of an MCAP file (empty set when it has no readable summary)."""
+    try:
+        with open(path, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+    except Exception:  # a damaged MCAP: the conversion reports it with its own message
+        return set()
+    if summary is None:
+        return set()
+    return {s.encoding for s in summary.schemas.values()}
+
+
+def _pick(topics: dict[str, str], want: tuple[str, ...], given: str, what: str, path: Path) -> str:
+    if given:
+        if given not in topics:
+            raise InputError(
+                f"{path}: topic '{given}' ([ros2].{what}) is not in the file; topics: "
+                f"{', '.join(f'{t} ({s})' for t, s in topics.items())}"
+            )
+        return given
+    cand = [t for t, s in topics.items() if s in want]
+    if len(cand) != 1:
+        raise InputError(
+            f"{path}: {'no' if not cand else 'more than one'} {' or '.join(want)} channel "
+            f"({', '.join(cand) or 'none'}); name the one to use in the mapping's [ros2].{what}"
+        )
+    return cand[0]
+
+
+def _sorted_unique(t: np.ndarray, v: np.ndarray, name: str, report: list[str]) -> tuple:
+    order = np.argsort(t, kind="stable")
+    t, v = t[order], v[order]
+    keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
+    if not np.all(order == np.arange(len(order))):
+        report.append(f"{name}: stamps out of order; sorted by header stamp")
+    if not keep.all():
+        report.append(f"{name}: {int((~keep).sum())} messages repeat a stamp; dropped")
+    return t[keep], v[keep], bool((~keep).any())
+
+
+def convert_ros2(
+    path: Path, mapping: Mapping_, *, rng: np.random.Generator, seed: int
+) -> ImportResult:
+    """Convert a ROS 2 MCAP file with its mapping (pure: nothing is written)."""
+    report: list[str] = []
+    damaged = False
+    try:
+        fh = open(path, "rb")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc})") from None
+    with fh:
+        reader = make_reader(fh)
+        try:
+            summary = reader.get_summary()
+        except Exception as exc:
+            raise InputError(
+                f"{path}: MCAP summary unreadable ({exc}); the file is damaged"
+            ) from None
+        if summary is None:
+            raise InputError(
+                f"{path}: MCAP file without a summary section; re-record or re-index it"
+            )
+        topics = {
+            ch.topic: summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else ""
+            for ch in summary.channels.values()
+        }
+        r2 = mapping.ros2
+        imu_topic = _pick(topics, (IMU,), r2.imu_topic, "imu_topic", path)
+        ref_topic = (
+            _pick(topics, REFERENCE_TYPES + (IMU,), r2.reference_topic, "reference_topic", path)
+            if (r2.reference_topic or any(s in REFERENCE_TYPES for s in topics.values()))
+            else ""
+        )
+        use_log = r2.time_source == "log_time"
+        gyro_t, gyro_w, ref_t, ref_q = [], [], [], []
+        n_in = n_bad = 0
+        try:
+            for schema, channel, message in reader.iter_messages(
+                topics=[imu_topic, ref_topic] if ref_topic else [imu_topic]
+            ):
+                n_in += 1
+                try:
+                    if channel.topic == imu_topic:
+                        stamp, w, q, qcov0 = decode_imu(message.data)
+                        t = message.log_time if use_log else stamp
+                        gyro_t.append(t)
+                        gyro_w.append(w)
+                        if ref_topic == imu_topic and qcov0 != -1.0:
+                            ref_t.append(t)
+                            ref_q.append(q)
+                    else:
+                        dec = (
+                            decode_pose_stamped
+                            if schema.name == POSE_STAMPED
+                            else decode_quaternion_stamped
+                        )
+                        stamp, q = dec(message.data)
+                        ref_t.append(message.log_time if use_log else stamp)
+                        ref_q.append(q)
+                except CdrError:
+                    n_bad += 1
+        except Exception as exc:  # a truncated chunk: keep what was read
+            report.append(
+                f"mcap: reading stopped early ({type(exc).__name__}: {exc}); the rest is lost"
+            )
+            damaged = True
+    if n_bad:
+        report.append(
+            f"mcap: {n_bad} messages could not be decoded (not plain CDR or truncated); dropped"
+        )
+        damaged = True
+
+    gt = np.asarray(gyro_t, dtype=np.int64)
+    gw = np.asarray(gyro_w, dtype=float).reshape(-1, 3)
+    rt = np.asarray(ref_t, dtype=np.int64)
+    rq = np.asarray(ref_q, dtype=float).reshape(-1, 4)
+    if len(gt) < 2:
+        raise InputError(
+            f"{path}: topic '{imu_topic}' has {len(gt)} decodable Imu messages; need two or more"
+        )
+    t0 = min(gt.min(), rt.min()) if len(rt) else gt.min()
+    gt, gw, d1 = _sorted_unique(gt - t0, gw, imu_topic, report)
+    ok = np.all(np.isfinite(gw), axis=1)
+    if not ok.all():
+        report.append(
+            f"{imu_topic}: {int((~ok).sum())} messages with NaN angular velocity dropped; integrated across"
+        )
+        damaged = True
+    rule = mapping.gyro.integration if mapping.gyro is not None else "trapezoid"
+    inc_t, inc = rates_to_increments(gt[ok], gw[ok], rule)
+    report.append(
+        f"gyro: {imu_topic} angular_velocity (rad/s) integrated to increments with the {rule} rule"
+    )
+    ref = None
+    if len(rt):
+        rt, rq, d2 = _sorted_unique(rt - t0, rq, ref_topic, report)
+        damaged |= d2
+        ref = rq
+    elif ref_topic:
+        report.append(f"reference: topic '{ref_topic}' gave no orientation")
+    damaged |= d1
+
+    md = base_metadata(path, "ros2-mcap", mapping, seed)
+    md["import.gyro"] = f"{imu_topic}: angular_velocity integrated ({rule})"
+    md["import.reference_topic"] = ref_topic or "(none)"
+    md["import.time_source"] = r2.time_source
+    md["import.t0_unix_ns"] = str(int(t0))
+    channels, fc = build_channels(
+        gyro_t_ns=inc_t,
+        gyro_dtheta_B=inc,
+        ref_t_ns=rt if ref is not None else np.zeros(0, np.int64),
+        ref_q_BI=ref,
+        sensor_t_ns=None,
+        sensor_euler=None,
+        mapping=mapping,
+        rng=rng,
+        metadata=md,
+        report=report,
+    )
+    md["import.report"] = "; ".join(report)
+    return ImportResult(
+        channels=channels,
+        filter_config=fc,
+        metadata=md,
+        rows_in=n_in,
+        report=report,
+        damaged=damaged,
+    )
