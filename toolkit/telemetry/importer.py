@@ -629,8 +629,18 @@ def write_result(res: ImportResult, output: Path) -> Any:
     """Write an :class:`ImportResult` with the toolkit writer (atomic)."""
     from toolkit.telemetry.writer import write_recording
 
+    truth = res.channels.get(TRUTH.topic)
+    pose_t = pose_q = None
+    if truth is not None and len(truth):
+        # the fixed reference frame is L, so the truth q_BI is also q_BL for the pose channel
+        pose_t, pose_q = truth.t_ns, truth.cols("q_BI_x", "q_BI_y", "q_BI_z", "q_BI_w")
     return write_recording(
-        output, res.channels, filter_config=res.filter_config, metadata=res.metadata
+        output,
+        res.channels,
+        filter_config=res.filter_config,
+        metadata=res.metadata,
+        pose_t_ns=pose_t,
+        pose_q_BL=pose_q,
     )
 
 

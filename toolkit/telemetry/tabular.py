@@ -96,8 +96,8 @@ def convert_table(
     if dec.size:
         i = int(dec[0]) + 1
         raise InputError(
-            f"{path}: time column '{tm.column}' decreases at row {i} ({tcol[i]!r} after "
-            f"{tcol[i - 1]!r}; {dec.size} places); sort the table by time"
+            f"{path}: time column '{tm.column}' decreases at row {i} ({float(tcol[i]):.9g} after "
+            f"{float(tcol[i - 1]):.9g}; {dec.size} places); sort the table by time"
         )
     keep = np.concatenate([[True], d > 0])
     if not keep.all():
