@@ -1,0 +1,208 @@
+"""Content checks of decoded channels: what the reader fixes and reports.
+
+Each function takes arrays as read from the file (file order) and returns the
+cleaned arrays plus counts; every fix becomes one line in ``ReadReport.issues``:
+
+- rows with NaN/inf dropped (``nan``);
+- physically impossible rows dropped (``impossible``): Euler angle magnitude > pi
+  (pitch > pi/2), quaternion norm off by > 1e-3, gyro increment implying > 10 rad/s;
+- out-of-order timestamps sorted (stable; ``out_of_order_fixed`` counts rows that
+  arrived earlier than an already seen time);
+- exact duplicates (same time, same values) dropped (``duplicate``); same time with
+  different values: the first in file order is kept, the rest dropped (``conflict``);
+- gaps longer than 1.5 nominal periods (median sample spacing) recorded.
+
+Wrong-unit heuristics only warn (see :func:`unit_warnings`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from toolkit import NS_PER_S
+from toolkit.telemetry import schema as S
+from toolkit.telemetry.schema import ChannelData
+
+#: gyro increments implying a body rate above this are impossible (rad/s)
+MAX_GYRO_RATE_RAD_S = 10.0
+#: tolerated |norm(q) - 1| of a logged quaternion
+QUAT_NORM_TOL = 1e-3
+#: a spacing above this many nominal periods is a gap
+GAP_FACTOR = 1.5
+#: at most this many gaps are spelled out in ChannelData.notes
+MAX_GAP_NOTES = 20
+
+
+def _fmt_s(t_ns: int | float) -> str:
+    return f"{t_ns / NS_PER_S:.3f} s"
+
+
+def impossible_rows(
+    spec: S.ChannelSpec, values: NDArray[np.float64], t_gyro_s: float | None
+) -> NDArray[np.bool_]:
+    """(N,) True where a row is physically impossible (see module docstring)."""
+    names = spec.field_names
+    bad = np.zeros(len(values), dtype=bool)
+    for j, nm in enumerate(names):
+        if nm in ("roll_rad", "yaw_rad"):
+            bad |= np.abs(values[:, j]) > math.pi
+        elif nm == "pitch_rad":
+            bad |= np.abs(values[:, j]) > math.pi / 2
+    if "q_BI_x" in names:
+        i = names.index("q_BI_x")
+        q = values[:, i : i + 4]
+        norm = np.sqrt(np.einsum("ij,ij->i", q, q))
+        bad |= np.abs(norm - 1.0) > QUAT_NORM_TOL
+    if spec is S.GYRO and t_gyro_s is not None and t_gyro_s > 0:
+        sq = np.einsum("ij,ij->i", values, values)
+        bad |= sq > (MAX_GYRO_RATE_RAD_S * t_gyro_s) ** 2
+    return bad
+
+
+def nominal_period_ns(t_ns: NDArray[np.int64]) -> float | None:
+    """Median positive sample spacing (ns), or None with fewer than 3 samples."""
+    if len(t_ns) < 3:
+        return None
+    d = np.diff(t_ns)
+    d = d[d > 0]
+    return float(np.median(d)) if d.size else None
+
+
+def find_gaps(t_ns: NDArray[np.int64], period_ns: float | None) -> list[tuple[int, int]]:
+    """(t_before_ns, t_after_ns) of every spacing > GAP_FACTOR * period (t_ns ascending)."""
+    if period_ns is None or len(t_ns) < 2:
+        return []
+    d = np.diff(t_ns)
+    k = np.flatnonzero(d > GAP_FACTOR * period_ns)
+    return [(int(t_ns[i]), int(t_ns[i + 1])) for i in k]
+
+
+def clean_channel(
+    cd: ChannelData,
+    *,
+    t_gyro_s: float | None,
+    dropped: dict[str, int],
+    issues: list[str],
+) -> tuple[ChannelData, list[tuple[int, int]]]:
+    """Apply every content fix to one channel; returns the cleaned channel and its gaps.
+
+    ``dropped`` (reason -> count) and ``issues`` (one line per fix) are updated in place.
+    """
+    topic = cd.topic
+    t, v = cd.t_ns, cd.values
+    n0 = len(t)
+
+    finite = np.all(np.isfinite(v), axis=1)
+    if not finite.all():
+        k = int((~finite).sum())
+        dropped["nan"] = dropped.get("nan", 0) + k
+        issues.append(f"{topic}: dropped {k} of {n0} rows with NaN/inf values")
+        t, v = t[finite], v[finite]
+
+    if cd.spec is S.GYRO and t_gyro_s is None:
+        p = nominal_period_ns(np.sort(t))
+        t_gyro_s = p / NS_PER_S if p else None
+    bad = impossible_rows(cd.spec, v, t_gyro_s)
+    if bad.any():
+        k = int(bad.sum())
+        dropped["impossible"] = dropped.get("impossible", 0) + k
+        what = {
+            S.GYRO.topic: f"increments implying > {MAX_GYRO_RATE_RAD_S:g} rad/s",
+        }.get(topic, "|roll|,|yaw| > pi, |pitch| > pi/2 or |q| off by > 1e-3")
+        issues.append(f"{topic}: dropped {k} rows with impossible values ({what})")
+        t, v = t[~bad], v[~bad]
+
+    if len(t) > 1 and np.any(np.diff(t) < 0):
+        late = t < np.maximum.accumulate(np.concatenate(([t[0]], t[:-1])))
+        k = int(late.sum())
+        order = np.argsort(t, kind="stable")
+        t, v = t[order], v[order]
+        dropped["out_of_order_fixed"] = dropped.get("out_of_order_fixed", 0) + k
+        issues.append(f"{topic}: sorted {k} out-of-order rows by log time (kept)")
+
+    if len(t) > 1:
+        same = np.concatenate(([False], t[1:] == t[:-1]))
+        if same.any():
+            idx = np.arange(len(t))
+            first = np.maximum.accumulate(np.where(same, 0, idx))
+            equal = np.all(v == v[first], axis=1)
+            dup = same & equal
+            conflict = same & ~equal
+            for reason, mask, text in (
+                ("duplicate", dup, "exact duplicate rows (same time, same values) dropped"),
+                (
+                    "conflict",
+                    conflict,
+                    "rows with a repeated time but different values dropped (first kept)",
+                ),
+            ):
+                k = int(mask.sum())
+                if k:
+                    dropped[reason] = dropped.get(reason, 0) + k
+                    issues.append(f"{topic}: {k} {text}")
+            t, v = t[~same], v[~same]
+
+    period = nominal_period_ns(t)
+    gaps = find_gaps(t, period)
+    notes = list(cd.notes)
+    if gaps:
+        longest = max(gaps, key=lambda g: g[1] - g[0])
+        issues.append(
+            f"{topic}: {len(gaps)} gap(s) > {GAP_FACTOR:g} x nominal period {_fmt_s(period or 0)} "
+            f"(longest {_fmt_s(longest[1] - longest[0])} after t={_fmt_s(longest[0])})"
+        )
+        for a, b in gaps[:MAX_GAP_NOTES]:
+            notes.append(
+                f"gap {_fmt_s(a)} -> {_fmt_s(b)} ({_fmt_s(b - a)}; nominal period {_fmt_s(period or 0)})"
+            )
+        if len(gaps) > MAX_GAP_NOTES:
+            notes.append(f"... and {len(gaps) - MAX_GAP_NOTES} more gaps")
+    return ChannelData(cd.spec, t, v, notes), gaps
+
+
+def unit_warnings(
+    channels: dict[str, ChannelData],
+    *,
+    t_gyro_s: float | None,
+    sigma_n: tuple[float, float, float] | None,
+) -> list[str]:
+    """Heuristic warnings for values that look like the wrong unit (nothing is changed).
+
+    - Gyro: an Earth-pointing spacecraft turns at about the orbital rate
+      n = |r x v| / |r|^2; a mean gyro rate ~57x that suggests increments in degrees.
+    - Attitude sensors: the sample-to-sample noise (MAD of first differences / sqrt 2)
+      far above the recorded sigma_n suggests degrees (or a wrong sigma).
+    """
+    out: list[str] = []
+    g, nav = channels.get(S.GYRO.topic), channels.get(S.NAVIGATION.topic)
+    if g is not None and nav is not None and len(g) > 10 and len(nav) > 2:
+        r, vel = nav.values[:, :3], nav.values[:, 3:6]
+        n_orb = float(np.median(np.linalg.norm(np.cross(r, vel), axis=1) / np.sum(r * r, axis=1)))
+        span_s = (g.t_ns[-1] - g.t_ns[0]) / NS_PER_S + (t_gyro_s or 0.0)
+        if n_orb > 0 and span_s > 0:
+            ratio = float(np.linalg.norm(g.values.sum(axis=0)) / span_s / n_orb)
+            if 57.3 / 2 < ratio < 57.3 * 2:
+                out.append(
+                    f"{S.GYRO.topic}: mean rate is {ratio:.0f}x the orbital rate; increments look like degrees "
+                    "(expected rad)"
+                )
+    if sigma_n is not None:
+        for topic, names, sig in (
+            (S.HORIZON.topic, ("roll_rad", "pitch_rad"), sigma_n[:2]),
+            (S.SUN.topic, ("yaw_rad",), sigma_n[2:]),
+        ):
+            ch = channels.get(topic)
+            if ch is None or len(ch) < 10:
+                continue
+            for nm, s in zip(names, sig, strict=True):
+                d = np.diff(ch.col(nm))
+                noise = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2)
+                if s > 0 and noise > 10 * s:
+                    hint = " (degrees instead of rad?)" if 57.3 / 3 < noise / s < 57.3 * 3 else ""
+                    out.append(
+                        f"{topic}: {nm} noise {noise:.3g} rad is {noise / s:.0f}x sigma_n {s:.3g} rad{hint}"
+                    )
+    return out
