@@ -164,11 +164,11 @@ def convert_ros2(
         }
         r2 = mapping.ros2
         imu_topic = _pick(topics, (IMU,), r2.imu_topic, "imu_topic", path)
-        ref_topic = (
-            _pick(topics, REFERENCE_TYPES + (IMU,), r2.reference_topic, "reference_topic", path)
-            if (r2.reference_topic or any(s in REFERENCE_TYPES for s in topics.values()))
-            else ""
-        )
+        # the reference: a named topic (an Imu topic means its own orientation field), else
+        # the only QuaternionStamped/PoseStamped channel, else none
+        ref_topic = ""
+        if r2.reference_topic or any(s in REFERENCE_TYPES for s in topics.values()):
+            ref_topic = _pick(topics, REFERENCE_TYPES, r2.reference_topic, "reference_topic", path)
         use_log = r2.time_source == "log_time"
         gyro_t, gyro_w, ref_t, ref_q = [], [], [], []
         n_in = n_bad = 0
