@@ -1,0 +1,85 @@
+"""The real BROAD trial 02 through the built-in ``broad`` mapping.
+
+Data: D. Laidig, M. Caruso, A. Cereatti, T. Seel, "BROAD - A Benchmark for Robust Inertial
+Orientation Estimation", Data 6(7), 2021, doi:10.3390/data6070072, CC BY 4.0 (tests/data/README.md).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolkit import DEG
+from toolkit.rotations import dcm_to_rotation_vector, quat_to_dcm
+from toolkit.telemetry.importer import import_file
+from toolkit.telemetry.schema import GYRO, HORIZON, SUN, TRUTH
+
+REPO = Path(__file__).resolve().parents[1]
+SLICE = REPO / "tests" / "data" / "broad_02_slice.parquet"
+FULL = REPO.parent / "shared" / "data" / "broad" / "02_undisturbed_slow_rotation_B.parquet"
+REST_BIAS_DEG_S = np.array([0.197, 0.117, -0.224])  # BROAD README, measured at rest
+
+needs_full = pytest.mark.skipif(
+    not FULL.is_file(), reason=f"the whole BROAD trial is not at {FULL} (only the slice is shipped)"
+)
+
+
+@pytest.fixture(scope="module")
+def slice_result():
+    res, fmt = import_file(SLICE, mapping="broad", seed=0)
+    assert fmt == "parquet"
+    return res
+
+
+def test_slice_channels(slice_result):
+    ch = slice_result.channels
+    assert len(ch[GYRO.topic]) == 8570
+    assert len(ch[TRUTH.topic]) == 8571
+    assert len(ch[HORIZON.topic]) == len(ch[SUN.topic]) == 30
+    assert slice_result.filter_config.t_gyro_s == pytest.approx(0.0035)
+    assert "doi:10.3390/data6070072" in slice_result.metadata["import.credit"]
+    assert slice_result.exit_code == 0
+
+
+def _window_errors(res, q_sign: float) -> np.ndarray:
+    """Integrated gyro (rest bias removed) against the optical rotation over 1 s windows (rad)."""
+    gyro, truth = res.channels[GYRO.topic], res.channels[TRUTH.topic]
+    q = truth.cols("q_BI_x", "q_BI_y", "q_BI_z", "q_BI_w").copy()
+    q[:, :3] *= q_sign  # -1: read the quaternion with the opposite meaning
+    c = quat_to_dcm(q)
+    step = 286  # about 1 s of rows
+    errs = []
+    for k in range(0, len(gyro) - step, step):
+        i0, i1 = k, k + step  # truth row i is gyro row i - 1 (gyro starts at the second row)
+        phi = np.sum(gyro.values[i0:i1] - REST_BIAS_DEG_S * DEG * 0.0035, axis=0)
+        rel = dcm_to_rotation_vector(c[i1] @ c[i0].T)  # body rotation from t_i0 to t_i1
+        errs.append(phi - rel)
+    return np.asarray(errs)
+
+
+def test_real_gyro_agrees_with_the_optical_reference_under_the_mapped_convention(slice_result):
+    """body_rel_reference is right for BROAD: the integrated gyro and the optical reference
+    agree to a small fraction of the motion; the opposite reading does not."""
+    right = np.sqrt(np.mean(_window_errors(slice_result, 1.0) ** 2))
+    wrong = np.sqrt(np.mean(_window_errors(slice_result, -1.0) ** 2))
+    assert right < 0.5 * DEG
+    assert wrong > 5 * right
+
+
+def test_rest_phase_gyro_mean_is_the_published_rest_bias(slice_result):
+    gyro = slice_result.channels[GYRO.topic]
+    rest = gyro.t_s < 19.0  # the slice's first 20 s are the rest phase (movement starts at 40.07 s)
+    mean_deg_s = gyro.values[rest].mean(axis=0) / 0.0035 / DEG
+    np.testing.assert_allclose(mean_deg_s, REST_BIAS_DEG_S, atol=0.015)
+
+
+@needs_full
+def test_full_trial_import():
+    res, _ = import_file(FULL, mapping="broad", seed=0)
+    ch = res.channels
+    assert len(ch[GYRO.topic]) == 53239
+    assert len(ch[TRUTH.topic]) == 53240 - 1706  # rows with an optical reference
+    assert len(ch[HORIZON.topic]) == 187 - 7  # 1 Hz over 186.3 s; 7 fall where the cameras lost it
+    assert any("1706 of 53240 rows have no reference" in line for line in res.report)
