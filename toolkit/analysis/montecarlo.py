@@ -1,0 +1,481 @@
+"""Seeded Monte Carlo campaigns: local process pool or a Dask cluster, same numbers either way.
+
+One run = disperse the scenario (``[dispersions]``), simulate the closed loop
+(in memory, no MCAP), build the filters' inputs from the sensor and
+navigation channels only, run the SSKF and the EKF on the same inputs, score
+both against truth (errors, 1-sigma fractions, NEES, NIS, transient times).
+
+Determinism: run ``i`` draws everything from
+``np.random.SeedSequence([base_seed, i])`` (one child stream for the
+dispersions, one for the simulator), and the parent assembles results in run
+order, so the table does not depend on the backend, the worker count or the
+completion order (tests check ``df.equals`` between serial and Dask).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+from numpy.typing import NDArray
+
+from toolkit.analysis.consistency import steady_state_window
+from toolkit.analysis.metrics import AXES, filter_summary, transient_times
+from toolkit.config import Scenario
+from toolkit.errors import ConfigError, ToolkitError
+
+F64 = NDArray[np.float64]
+FILTERS: tuple[str, str] = ("sskf", "ekf")
+
+__all__ = [
+    "CampaignResult",
+    "RunResult",
+    "disperse",
+    "run_campaign",
+    "run_montecarlo_cli",
+    "run_one",
+]
+
+
+@dataclass(slots=True)
+class RunResult:
+    """One run: its metrics rows (one per filter) and its time series at the truth times.
+
+    t_s (T,) s; err_rad[filter] (T, 3) attitude error roll/pitch/yaw (rad);
+    sigma_rad[filter] (T, 3) reported 1 sigma (rad).
+    """
+
+    index: int
+    rows: list[dict[str, Any]]
+    t_s: F64
+    err_rad: dict[str, F64]
+    sigma_rad: dict[str, F64]
+    wall_s: float = 0.0
+
+
+@dataclass(slots=True)
+class CampaignResult:
+    """A campaign: per-run metrics and the ensemble time series.
+
+    ``metrics``: one row per (run, filter); columns ``run``, ``filter``, the
+    dispersed initial conditions, ``rms_error_deg_{axis}``, ``sigma_deg_{axis}``,
+    ``within_1sigma_{axis}``, ``within_3sigma_{axis}``, ``transient_s_{axis}``,
+    ``nees_mean``, ``nis_mean``, ``rejected_measurements``, ``window_t0_s``,
+    ``steady_state``.
+    ``ensemble``: one row per (filter, t_s): ``rms_error_rad_{axis}`` = RMS over
+    runs of the error at t, ``mean_sigma_rad_{axis}`` = mean over runs of the
+    reported sigma at t, ``runs`` = runs with a finite error there.
+    """
+
+    scenario: str
+    runs: int
+    base_seed: int
+    metrics: pl.DataFrame
+    ensemble: pl.DataFrame
+    wall_s: float = 0.0
+    run_wall_s: list[float] = field(default_factory=list)
+
+    def pooled(self, filt: str) -> dict[str, dict[str, float]]:
+        """Per axis: the RMS over runs of each run's steady-state RMS error and sigma (deg)."""
+        m = self.metrics.filter(pl.col("filter") == filt)
+        out: dict[str, dict[str, float]] = {}
+        for ax in AXES:
+            e = m[f"rms_error_deg_{ax}"].to_numpy()
+            s = m[f"sigma_deg_{ax}"].to_numpy()
+            ok = np.isfinite(e) & np.isfinite(s)
+            er = float(np.sqrt(np.mean(e[ok] ** 2))) if ok.any() else math.nan
+            sr = float(np.sqrt(np.mean(s[ok] ** 2))) if ok.any() else math.nan
+            tr = m[f"transient_s_{ax}"].to_numpy().astype(float)
+            out[ax] = {
+                "rms_error_deg": er,
+                "sigma_deg": sr,
+                "ratio": er / sr if sr > 0 else math.nan,
+                "within_1sigma": float(np.nanmean(m[f"within_1sigma_{ax}"].to_numpy())),
+                "transient_mean_s": float(np.nanmean(tr)) if np.isfinite(tr).any() else math.nan,
+            }
+        return out
+
+
+# --- one run -------------------------------------------------------------------------------------
+
+
+def disperse(scenario: Scenario, rng: np.random.Generator) -> tuple[Scenario, dict[str, float]]:
+    """The scenario with its ``[dispersions]`` applied (1 sigma each, Gaussian), and the draws.
+
+    Initial Euler angles (deg), initial body rate (orbit rates), initial gyro
+    bias (deg/s) get additive Gaussian offsets per axis; the true attitude
+    sensor sigmas are scaled by ``1 + f N(0, 1)`` (floored at 10 %) with ``f``
+    = ``sensor_sigma_fraction`` while the filters keep the nominal model, so
+    a dispersed sensor shows up as filter mismatch. Draws happen in a fixed
+    order whether or not a dispersion is zero, so streams never shift.
+    """
+    d = scenario.dispersions
+    de = rng.standard_normal(3) * d.euler_deg
+    dw = rng.standard_normal(3) * d.omega_orbit_rates
+    db = rng.standard_normal(3) * d.bias_initial_deg_s
+    ds = np.maximum(1.0 + rng.standard_normal(3) * d.sensor_sigma_fraction, 0.1)
+    init, gyro, sens = scenario.initial, scenario.gyro, scenario.attitude_sensors
+    euler = [float(a + b) for a, b in zip(init.euler_deg, de, strict=True)]
+    omega = [float(a + b) for a, b in zip(init.omega_BI_B_orbit_rates, dw, strict=True)]
+    bias = [float(a + b) for a, b in zip(gyro.bias_initial_deg_s, db, strict=True)]
+    sig = [sens.sigma_roll_deg * ds[0], sens.sigma_pitch_deg * ds[1], sens.sigma_yaw_deg * ds[2]]
+    sc = scenario.replace(
+        initial={"euler_deg": euler, "omega_BI_B_orbit_rates": omega},
+        gyro={"bias_initial_deg_s": bias},
+        attitude_sensors={
+            "sigma_roll_deg": float(sig[0]),
+            "sigma_pitch_deg": float(sig[1]),
+            "sigma_yaw_deg": float(sig[2]),
+        },
+    )
+    draws = {}
+    for i, ax in enumerate(AXES):
+        draws[f"euler0_deg_{ax}"] = euler[i]
+        draws[f"omega0_orbit_rates_{ax}"] = omega[i]
+        draws[f"bias0_deg_s_{ax}"] = bias[i]
+        draws[f"sensor_sigma_deg_{ax}"] = float(sig[i])
+    return sc, draws
+
+
+def _flatten(prefix: str, d: dict[str, Any]) -> dict[str, Any]:
+    return {f"{prefix}_{k}": v for k, v in d.items()}
+
+
+def _rows(
+    i: int,
+    draws: dict[str, float],
+    t_s: F64,
+    err: dict[str, F64],
+    sigma: dict[str, F64],
+    extra: dict[str, dict[str, Any]],
+) -> list[dict[str, Any]]:
+    """Metrics rows of one run; both filters scored over the same steady-state window."""
+    wins = [steady_state_window(t_s, err[f], sigma[f]) for f in err]
+    steady = all(w is not None for w in wins)
+    if steady:
+        t0 = max(w[0] for w in wins)  # type: ignore[index]
+    else:  # no steady state found for some filter: the second half of the run
+        t0 = float(t_s[0] + 0.5 * (t_s[-1] - t_s[0]))
+    m = t_s >= t0
+    rows = []
+    for f in err:
+        ex = extra.get(f, {})
+        s = filter_summary(
+            err_att_rad=err[f][m],
+            sigma_att_rad=sigma[f][m],
+            nis=ex.get("nis"),
+            nis_dof=ex.get("nis_dof"),
+            rejected=ex.get("rejected"),
+        )
+        tr = transient_times(t_s - t_s[0], err[f], sigma[f])
+        row: dict[str, Any] = {"run": i, "filter": f, **draws}
+        for k in ("rms_error_deg", "sigma_deg", "within_1sigma", "within_3sigma"):
+            row.update(_flatten(k, s[k]))
+        row.update(
+            {f"transient_s_{ax}": (math.nan if v is None else float(v)) for ax, v in tr.items()}
+        )
+        row["nees_mean"] = s["nees_mean"]
+        nis = ex.get("nis")
+        if nis is not None:  # NIS over the window only
+            tm = ex["meas_t_s"]
+            v = np.asarray(nis)[(tm >= t0) & np.isfinite(nis)]
+            row["nis_mean"] = float(v.mean()) if v.size else math.nan
+        else:
+            row["nis_mean"] = math.nan
+        row["rejected_measurements"] = s["rejected_measurements"]
+        row["window_t0_s"] = float(t0)
+        row["steady_state"] = steady
+        rows.append(row)
+    return rows
+
+
+def run_one(scenario: Scenario, i: int, base_seed: int) -> RunResult:
+    """Run ``i`` of a campaign: disperse, simulate, replay through SSKF and EKF, score."""
+    from toolkit.estimators.ekf import run_ekf
+    from toolkit.estimators.sskf import run_sskf
+    from toolkit.flight import make_onboard
+    from toolkit.replay import evaluate_filter, filter_inputs_from_channels
+    from toolkit.sim.closed_loop import simulate
+
+    t_wall = time.perf_counter()
+    ss = np.random.SeedSequence([int(base_seed), int(i)])
+    s_disp, s_sim = ss.spawn(2)
+    sc, draws = disperse(scenario, np.random.default_rng(s_disp))
+    sim = simulate(sc, onboard=make_onboard(sc), rng=np.random.default_rng(s_sim))
+    ch = sim.channels
+    inputs = filter_inputs_from_channels(ch)
+    # the filters keep the nominal noise model: a dispersed sensor is a mismatch they must live with
+    from toolkit.config import filter_config
+
+    cfg = filter_config(scenario)
+    err, sigma, extra = {}, {}, {}
+    t_s = None
+    for name, runner in (("sskf", run_sskf), ("ekf", run_ekf)):
+        out = runner(inputs, cfg)[0]
+        ev = evaluate_filter(out, ch, inputs)
+        t_s = ev.t_ns * 1e-9
+        err[name] = np.asarray(ev.err_att_rad, dtype=np.float64)
+        sigma[name] = np.asarray(ev.sigma_att_rad, dtype=np.float64)
+        extra[name] = {
+            "nis": out.nis,
+            "nis_dof": out.nis_dof,
+            "rejected": out.rejected,
+            "meas_t_s": inputs.meas_t_ns * 1e-9,
+        }
+    assert t_s is not None
+    rows = _rows(i, draws, t_s, err, sigma, extra)
+    return RunResult(i, rows, t_s, err, sigma, time.perf_counter() - t_wall)
+
+
+def toy_run(scenario: Scenario, i: int, base_seed: int) -> RunResult:
+    """A cheap stand-in for :func:`run_one` with the same seeding and outputs (backend tests).
+
+    Errors are first-order Gauss-Markov (correlation time 60 s) with the
+    closed-form sigma 1e-4 rad, plus an initial transient of 30 sigma decaying
+    over 100 s; two pseudo-filters "sskf" and "ekf" differ in transient speed.
+    """
+    t_wall = time.perf_counter()
+    ss = np.random.SeedSequence([int(base_seed), int(i)])
+    s_disp, s_sim = ss.spawn(2)
+    _, draws = disperse(scenario, np.random.default_rng(s_disp))
+    rng = np.random.default_rng(s_sim)
+    n = int(scenario.scenario.duration_s) + 1
+    t = np.arange(n, dtype=np.float64)
+    a = math.exp(-1.0 / 60.0)
+    sig = 1e-4
+    err, sigma = {}, {}
+    for f, t_dec in (("sskf", 150.0), ("ekf", 60.0)):
+        w = rng.standard_normal((n, 3)) * math.sqrt(1 - a * a)
+        x = np.empty((n, 3))
+        x[0] = rng.standard_normal(3)
+        for k in range(1, n):
+            x[k] = a * x[k - 1] + w[k]
+        err[f] = sig * (x + 30.0 * np.exp(-t / t_dec)[:, None])
+        sigma[f] = np.full((n, 3), sig)
+    rows = _rows(i, draws, t, err, sigma, {})
+    return RunResult(i, rows, t, err, sigma, time.perf_counter() - t_wall)
+
+
+# --- the campaign --------------------------------------------------------------------------------
+
+
+def _ensemble(results: list[RunResult]) -> pl.DataFrame:
+    """RMS over runs of the error and mean over runs of the sigma, at the common times."""
+    t = results[0].t_s
+    n = min(r.t_s.size for r in results)
+    t = t[:n]
+    frames = []
+    for f in results[0].err_rad:
+        e2 = np.zeros((n, 3))
+        cnt = np.zeros((n, 3))
+        ssum = np.zeros((n, 3))
+        for r in results:  # run order: the sums are the same whatever finished first
+            e = r.err_rad[f][:n]
+            ok = np.isfinite(e)
+            e2 += np.where(ok, e * e, 0.0)
+            cnt += ok
+            ssum += np.where(ok, r.sigma_rad[f][:n], 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rmse = np.sqrt(e2 / cnt)
+            msig = ssum / cnt
+        cols: dict[str, Any] = {"filter": [f] * n, "t_s": t}
+        for j, ax in enumerate(AXES):
+            cols[f"rms_error_rad_{ax}"] = rmse[:, j]
+            cols[f"mean_sigma_rad_{ax}"] = msig[:, j]
+        cols["runs"] = cnt.min(axis=1).astype(np.int64)
+        frames.append(pl.DataFrame(cols))
+    return pl.concat(frames)
+
+
+def _progress(total: int, enabled: bool):
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    prog = Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        disable=not enabled,
+        transient=False,
+    )
+    return prog
+
+
+def run_campaign(
+    scenario: Scenario,
+    runs: int,
+    *,
+    base_seed: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = False,
+    run_fn: Callable[[Scenario, int, int], RunResult] | None = None,
+) -> CampaignResult:
+    """Run ``runs`` seeded runs of ``scenario`` and assemble the tables.
+
+    base_seed defaults to the scenario's seed; run i uses SeedSequence([base_seed, i]).
+    Backend: ``scheduler`` (a Dask scheduler address, e.g. ``tcp://host:8786``)
+    uses that cluster through ``distributed.Client``; otherwise a local
+    ``ProcessPoolExecutor`` (spawn context) with ``workers`` processes
+    (default: CPU count), or in-process when ``workers == 1``. ``run_fn`` (a
+    module-level function, for pickling) replaces :func:`run_one`.
+    """
+    if runs < 1:
+        raise ConfigError(f"--runs must be >= 1, got {runs}")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    seed = int(scenario.scenario.seed if base_seed is None else base_seed)
+    fn = run_fn or run_one
+    results: dict[int, RunResult] = {}
+    t0 = time.perf_counter()
+    with _progress(runs, progress) as prog:
+        task = prog.add_task(f"Monte Carlo {scenario.scenario.name}", total=runs)
+        if scheduler is not None:
+            try:
+                from distributed import Client, as_completed
+            except ImportError:
+                raise ConfigError(
+                    "--scheduler needs Dask: pip install 'toolkit[cluster]' (dask[distributed])"
+                ) from None
+            try:
+                client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError) as exc:
+                raise ToolkitError(
+                    f"--scheduler {scheduler}: cannot connect ({exc}); check the address and that "
+                    "the scheduler is running"
+                ) from None
+            try:
+                futs = client.map(fn, [scenario] * runs, range(runs), [seed] * runs, pure=False)
+                for fut in as_completed(futs):
+                    r = fut.result()
+                    results[r.index] = r
+                    prog.advance(task)
+            finally:
+                client.close()
+        elif workers == 1 or runs == 1:
+            for i in range(runs):
+                results[i] = fn(scenario, i, seed)
+                prog.advance(task)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            n_w = min(workers or os.cpu_count() or 1, runs)
+            with ProcessPoolExecutor(max_workers=n_w, mp_context=mp.get_context("spawn")) as ex:
+                futs = [ex.submit(fn, scenario, i, seed) for i in range(runs)]
+                for fut in as_completed(futs):
+                    r = fut.result()
+                    results[r.index] = r
+                    prog.advance(task)
+    ordered = [results[i] for i in range(runs)]
+    metrics = pl.DataFrame([row for r in ordered for row in r.rows])
+    return CampaignResult(
+        scenario=scenario.scenario.name,
+        runs=runs,
+        base_seed=seed,
+        metrics=metrics,
+        ensemble=_ensemble(ordered),
+        wall_s=time.perf_counter() - t0,
+        run_wall_s=[r.wall_s for r in ordered],
+    )
+
+
+# --- the command ---------------------------------------------------------------------------------
+
+
+def _atomic_parquet(df: pl.DataFrame, path: Path) -> None:
+    path = Path(path)
+    if not path.parent.exists():
+        raise ToolkitError(
+            f"{path}: directory {path.parent} does not exist; create it or choose another -o"
+        )
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        df.write_parquet(tmp)
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def ensemble_path(output: Path) -> Path:
+    """Where the ensemble time series goes beside the per-run table: NAME.ensemble.parquet."""
+    output = Path(output)
+    return output.with_name(output.stem + ".ensemble.parquet")
+
+
+def print_campaign(res: CampaignResult) -> None:
+    """Per filter and axis: pooled steady-state RMS error vs sigma, 1-sigma fraction, transient."""
+    from rich.console import Console
+    from rich.table import Table
+
+    tab = Table(
+        title=f"Monte Carlo '{res.scenario}': {res.runs} runs, base seed {res.base_seed}, "
+        f"{res.wall_s:.1f} s wall"
+    )
+    for c in (
+        "filter",
+        "axis",
+        "RMS error (deg)",
+        "RMS σ (deg)",
+        "ratio",
+        "within 1σ",
+        "transient (s)",
+    ):
+        tab.add_column(c, justify="right")
+    for f in FILTERS:
+        if f not in set(res.metrics["filter"].to_list()):
+            continue
+        for ax, v in res.pooled(f).items():
+            tab.add_row(
+                f,
+                ax,
+                f"{v['rms_error_deg']:.5f}",
+                f"{v['sigma_deg']:.5f}",
+                f"{v['ratio']:.3f}",
+                f"{100 * v['within_1sigma']:.1f} %",
+                f"{v['transient_mean_s']:.0f}",
+            )
+    Console().print(tab)
+
+
+def run_montecarlo_cli(
+    scenario: Scenario,
+    *,
+    runs: int,
+    workers: int | None,
+    scheduler: str | None,
+    output: Path,
+    rrd_path: Path | None,
+    progress: bool,
+) -> int:
+    """``toolkit montecarlo``: campaign -> Parquet (per run) + NAME.ensemble.parquet [+ .rrd]."""
+    output = Path(output)
+    if not output.parent.exists():
+        raise ToolkitError(
+            f"{output}: directory {output.parent} does not exist; create it or choose another -o"
+        )
+    res = run_campaign(scenario, runs, workers=workers, scheduler=scheduler, progress=progress)
+    _atomic_parquet(res.metrics, output)
+    _atomic_parquet(res.ensemble, ensemble_path(output))
+    if rrd_path is not None:
+        from toolkit.viz.montecarlo_rrd import write_montecarlo_rrd
+
+        write_montecarlo_rrd(res.ensemble, Path(rrd_path), title=f"{res.scenario}: {res.runs} runs")
+    print_campaign(res)
+    return 0
