@@ -180,3 +180,107 @@ class ReplayProducts:
     def has_truth(self) -> bool:
         """True when any filter carries errors against truth."""
         return any(f.has_truth for f in self.filters)
+
+
+def example_products(
+    rng: np.random.Generator,
+    *,
+    duration_s: float = 600.0,
+    gyro_hz: float = 10.0,
+    meas_hz: float = 1.0,
+    t_update_s: float = 3.0,
+    truth: bool = True,
+    filters: tuple[str, ...] = ("sskf", "ekf"),
+) -> ReplayProducts:
+    """Synthetic, seeded products with the shapes and magnitudes of a paper replay.
+
+    For tests of the writer and the viewer, and for trying the viewer without a
+    recording. Not a simulation: the 1 sigma decays from 0.5 deg to a
+    steady-state sawtooth (growing between corrections every ``t_update_s``),
+    the errors are Gaussian with that sigma, NEES/NIS are chi-square samples.
+    Yaw has no measurement during a synthetic eclipse (middle fifth of the run).
+    """
+    from toolkit import DEG, NS_PER_S
+
+    n = int(round(duration_s * gyro_hz)) + 1
+    t_s = np.arange(n) / gyro_hz
+    t_ns = np.round(t_s * NS_PER_S).astype(np.int64)
+    m = int(round(duration_s * meas_hz)) + 1
+    tm_s = np.arange(m) / meas_hz
+    tm_ns = np.round(tm_s * NS_PER_S).astype(np.int64)
+    eclipse_m = (tm_s > 0.4 * duration_s) & (tm_s < 0.6 * duration_s)
+    since_update = np.mod(t_s, t_update_s)
+    labels = {"sskf": "Steady-state KF", "ekf": "EKF"}
+    out: list[FilterProducts] = []
+    for i, name in enumerate(filters):
+        post = np.array([0.006, 0.005, 0.008]) * DEG * (1.0 + 0.1 * i)
+        growth = 0.0004 * DEG * since_update[:, None] / t_update_s
+        decay = np.exp(-t_s / 60.0)[:, None]
+        sigma = post + growth + 0.5 * DEG * decay
+        sigma_b = (1e-3 * DEG / 3600.0) * (1.0 + 20.0 * decay) * np.ones((1, 3))
+        err = rng.standard_normal((n, 3)) * sigma if truth else None
+        err_b = rng.standard_normal((n, 3)) * sigma_b if truth else None
+        est = 0.01 * DEG * np.sin(t_s / 100.0)[:, None] * np.ones((1, 3))
+        innov_sigma = np.full((m, 3), 0.02 * DEG)
+        innov = rng.standard_normal((m, 3)) * innov_sigma
+        innov[eclipse_m, 2] = np.nan
+        innov_sigma[eclipse_m, 2] = np.nan
+        dof = np.where(eclipse_m, 2, 3).astype(np.int64)
+        nis = np.nansum((innov / innov_sigma) ** 2, axis=1)
+        rejected = np.zeros((m, 3), bool)
+        rejected[m // 3, 0] = True
+        out.append(
+            FilterProducts(
+                name=name,
+                label=labels.get(name, name),
+                t_ns=t_ns,
+                sigma_att_rad=sigma,
+                sigma_bias_rad_s=sigma_b,
+                est_euler_BL_rad=est,
+                bias_B_rad_s=np.full((n, 3), 2e-6),
+                err_att_rad=err,
+                err_angle_rad=None if err is None else np.linalg.norm(err, axis=1),
+                err_bias_rad_s=err_b,
+                analytic_sigma_post_rad=post if name == "sskf" else None,
+                analytic_sigma_prior_rad=post + 0.0004 * DEG if name == "sskf" else None,
+                nees_t_ns=tm_ns if truth else None,
+                nees=rng.chisquare(6, m) if truth else None,
+                nees_dof=6,
+                nees_bounds=(1.24, 14.45),
+                nis_t_ns=tm_ns,
+                nis=nis,
+                nis_dof=dof,
+                nis_bounds={2: (0.05, 7.38), 3: (0.22, 9.35)},
+                innovation_rad=innov,
+                innovation_sigma_rad=innov_sigma,
+                rejected=rejected,
+            )
+        )
+    tt_ns = t_ns
+    angle = 0.02 * DEG * np.sin(2 * np.pi * t_s / 300.0)
+    q = np.stack([np.sin(angle / 2), np.zeros(n), np.zeros(n), np.cos(angle / 2)], axis=1)
+    meas_err = rng.standard_normal((m, 3)) * 0.02 * DEG
+    meas_err[eclipse_m, 2] = np.nan
+    h = np.array([0.0, -0.5, 0.0]) + 1e-9 * rng.standard_normal((n, 3)).cumsum(axis=0)
+    return ReplayProducts(
+        recording="synthetic.mcap",
+        properties={"scenario": "synthetic", "t_update_s": f"{t_update_s:g}", "seeded": "yes"},
+        scenario_toml='[scenario]\nname = "synthetic"\n' if truth else None,
+        filters=out,
+        steady_state_window_s=(0.5 * duration_s, duration_s),
+        meas_t_ns=tm_ns if truth else None,
+        meas_error_rad=meas_err if truth else None,
+        truth_t_ns=tt_ns if truth else None,
+        eclipse=np.interp(t_s, tm_s, eclipse_m.astype(float)) > 0.5 if truth else None,
+        pointing_error_rad=np.stack([angle, 0.5 * angle, -angle], axis=1) if truth else None,
+        h_total_I=h if truth else None,
+        h_total_rel_change=np.linalg.norm(h - h[0], axis=1) / np.linalg.norm(h[0])
+        if truth
+        else None,
+        truth_q_BL=q if truth else None,
+        control_t_ns=t_ns,
+        torque_B_Nm=1e-5 * np.stack([np.sin(t_s / 50), np.cos(t_s / 70), np.sin(t_s / 30)], axis=1),
+        wheel_momentum_B_Nms=1e-3
+        * np.stack([np.cos(t_s / 50), np.sin(t_s / 70), np.cos(t_s / 30)], axis=1),
+        summary_table="| filter | roll 1σ (deg) |\n|---|---|\n| SSKF | 0.006 |\n| EKF | 0.0066 |\n",
+    )

@@ -1,0 +1,225 @@
+"""The default Rerun blueprint of a replay: one tab per question, the answer first.
+
+Tabs, in order (the first is what a newcomer sees on opening the file):
+
+1. "Errors vs 1σ"  per axis, both filters' attitude error with their ±1σ band
+                   and the SSKF's analytic steady-state ±σ (deg)
+2. "Bias"          gyro-bias error with ±1σ per axis (deg/h)
+3. "Consistency"   NEES and NIS with their 95 % chi-square bounds; innovations
+4. "Sensors"       measurement error (sensor − truth) per axis; eclipse state
+5. "Control"       torque, pointing error, wheel and total angular momentum
+6. "3D"            the true body axes in LVLH
+7. "Summary"       the summary table and the scenario
+8. "Estimates"     estimated Euler angles and gyro bias (what exists without truth)
+
+Every time-series view shows the whole ``sim_time`` range: the viewer's
+default for a view that is not told otherwise follows the time cursor, and a
+replay opened at its end would show only the last seconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from toolkit import DEG, HOUR, NS_PER_S
+from toolkit.viz.products import ReplayProducts
+
+#: attitude axes, in column order of every (N, 3) attitude array
+AXES: tuple[str, str, str] = ("roll", "pitch", "yaw")
+TIMELINE = "sim_time"
+#: name of the first tab (the browser test looks for it)
+ERRORS_TAB = "Errors vs 1σ"
+
+
+def whole_recording() -> rrb.VisibleTimeRange:
+    """Visible time range covering all of ``sim_time`` (infinite start and end)."""
+    return rrb.VisibleTimeRange(
+        TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+    )
+
+
+def series_view(
+    name: str,
+    origin: str,
+    contents: str | list[str] = "$origin/**",
+    y_range: tuple[float, float] | None = None,
+) -> rrb.TimeSeriesView:
+    """A time-series view over the whole recording with the legend in the top-right corner."""
+    return rrb.TimeSeriesView(
+        name=name,
+        origin=origin,
+        contents=contents,
+        time_ranges=[whole_recording()],
+        axis_y=None if y_range is None else rrb.ScalarAxis(range=y_range, zoom_lock=False),
+        axis_x=rrb.TimeAxis(
+            view_range=rr.TimeRange(
+                start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+            )
+        ),
+        plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
+    )
+
+
+def steady_state_range(
+    products: ReplayProducts, axis: int, *, bias: bool = False
+) -> tuple[float, float] | None:
+    """Initial y range of an error view: the steady state, not the initial transient.
+
+    A replay starts a few degrees off and converges to about 0.01 deg, so an
+    auto-scaled plot shows only the transient. The range is
+    ±max(4 sigma, 1.2 |error|_99.9%) over the steady-state window (the second
+    half of the run when the window is unknown), both filters together, in the
+    logged unit (deg, or deg/h with ``bias``); the transient leaves the plot at
+    the top and bottom, and zooming out shows it. None if nothing to go on.
+    """
+    scale = DEG / HOUR if bias else DEG
+    sig_hi, err_hi = 0.0, 0.0
+    for f in products.filters:
+        t_s = np.asarray(f.t_ns, np.float64) / NS_PER_S
+        if len(t_s) == 0:
+            continue
+        if products.steady_state_window_s is not None:
+            lo, hi = products.steady_state_window_s
+        else:
+            lo, hi = 0.5 * (t_s[0] + t_s[-1]), t_s[-1]
+        win = (t_s >= lo) & (t_s <= hi)
+        if not win.any():
+            continue
+        sigma = (f.sigma_bias_rad_s if bias else f.sigma_att_rad)[win, axis] / scale
+        sigma = sigma[np.isfinite(sigma)]
+        if len(sigma):
+            sig_hi = max(sig_hi, float(np.max(sigma)))
+        err = f.err_bias_rad_s if bias else f.err_att_rad
+        if err is not None:
+            e = np.abs(err[win, axis]) / scale
+            e = e[np.isfinite(e)]
+            if len(e):
+                err_hi = max(err_hi, float(np.quantile(e, 0.999)))
+    half = max(4.0 * sig_hi, 1.2 * err_hi)
+    if not np.isfinite(half) or half <= 0.0:
+        return None
+    return (-half, half)
+
+
+def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
+    """The default blueprint for ``products`` (views for absent data are left out)."""
+    truth = products.has_truth
+    what = "error vs ±1σ" if truth else "±1σ (no truth in the recording)"
+    names = [f.name for f in products.filters]
+
+    def each(template: str) -> list[str]:
+        # Rerun's query language has no single-segment wildcard: spell out every filter
+        return [template.format(f=n) for n in names]
+
+    # The fallback ±1σ lines and P(−) are logged but left out of the default views: the
+    # band draws the same envelope, and a dozen legend entries would cover the plot.
+    errors = rrb.Vertical(
+        *[
+            series_view(
+                f"{axis.capitalize()} {what} (deg), zoomed to the steady state",
+                f"/att_error/{axis}",
+                [
+                    "$origin/**",
+                    *each(f"- /att_error/{axis}/{{f}}/sigma_deg"),
+                    *each(f"- /att_error/{axis}/{{f}}/analytic_sigma_prior_deg"),
+                ],
+                steady_state_range(products, j),
+            )
+            for j, axis in enumerate(AXES)
+        ],
+        name=ERRORS_TAB,
+    )
+    bias = rrb.Vertical(
+        *[
+            series_view(
+                f"{axis.capitalize()} gyro-bias {'error vs ' if truth else ''}±1σ (deg/h)",
+                f"/bias_error/{axis}",
+                ["$origin/**", *each(f"- /bias_error/{axis}/{{f}}/sigma_deg_per_h")],
+                steady_state_range(products, j, bias=True),
+            )
+            for j, axis in enumerate(AXES)
+        ],
+        name="Bias",
+    )
+    consistency_views: list = []
+    if any(f.nees is not None for f in products.filters):
+        consistency_views.append(
+            series_view(
+                "NEES with 95 % bounds",
+                "/consistency",
+                [*each("/consistency/{f}/nees"), *each("/consistency/{f}/nees_bounds")],
+            )
+        )
+    consistency_views.append(
+        series_view(
+            "NIS with 95 % bounds",
+            "/consistency",
+            [*each("/consistency/{f}/nis"), *each("/consistency/{f}/nis_bounds")],
+        )
+    )
+    consistency_views.append(
+        rrb.Horizontal(
+            *[
+                series_view(
+                    f"{axis.capitalize()} innovation ±1σ (deg)",
+                    f"/innovation/{axis}",
+                    ["$origin/**", *each(f"- /innovation/{axis}/{{f}}/sigma_deg")],
+                )
+                for axis in AXES
+            ]
+        )
+    )
+    consistency = rrb.Vertical(*consistency_views, name="Consistency")
+
+    sensors = rrb.Vertical(
+        *[
+            series_view(
+                f"{axis.capitalize()} sensor − truth (deg)", f"/sensors/meas_error/{axis}_deg"
+            )
+            for axis in AXES
+        ],
+        series_view("Eclipse", "/sensors/eclipse"),
+        row_shares=[3, 3, 3, 1],
+        name="Sensors",
+    )
+    control = rrb.Grid(
+        series_view("Control torque (N m, body)", "/control/torque_B_Nm"),
+        series_view(
+            "Pointing error: true Euler angles B rel. LVLH (deg)", "/control/pointing_error_deg"
+        ),
+        series_view("Wheel momentum (N m s, body)", "/control/wheel_momentum_B_Nms"),
+        series_view("Total angular momentum (N m s, ECI)", "/control/h_total_I_Nms"),
+        series_view("Total angular momentum: relative change", "/control/h_total_rel_change"),
+        series_view("Total error angle (deg)", "/att_error/total"),
+        grid_columns=2,
+        name="Control",
+    )
+    world = rrb.Spatial3DView(name="3D", origin="/world")
+    summary = rrb.Horizontal(
+        rrb.TextDocumentView(name="Summary", origin="/summary"),
+        rrb.TextDocumentView(name="Scenario", origin="/scenario"),
+        name="Summary",
+    )
+    estimates = rrb.Vertical(
+        series_view(
+            "Estimated roll, pitch, yaw rel. LVLH (deg)",
+            "/estimate",
+            each("/estimate/{f}/euler_BL_deg"),
+        ),
+        series_view(
+            "Estimated gyro bias (deg/h)", "/estimate", each("/estimate/{f}/bias_B_deg_per_h")
+        ),
+        name="Estimates",
+    )
+    return rrb.Blueprint(
+        rrb.Tabs(
+            errors, bias, consistency, sensors, control, world, summary, estimates, active_tab=0
+        ),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed"),
+        auto_layout=False,
+        auto_views=False,
+    )
