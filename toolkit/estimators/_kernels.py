@@ -1,0 +1,1013 @@
+"""Compiled per-step kernels of the SSKF and the multiplicative EKF (numba scalar loops).
+
+Everything here works on flat float64/int64 arrays so a whole run and any
+sequence of blocks execute exactly the same floating-point operations (the
+resumability contract). Each ``@njit(cache=True)`` function's ``.py_func`` is
+its pure-Python reference (tests swap every helper for its ``py_func``).
+
+Conventions
+    DCMs are row-major flat (9,) arrays, ``c[3*i + j] = C[i, j]``, passive
+    (``C_BI`` maps ECI to body components).
+    Attitude error ``eps`` (body, rad): ``C_hat = exp(-[eps x]) C_true``; bias
+    error ``db = b_hat - b``. One gyro step then gives ``eps' = C_inc eps - T db
+    + beta`` and ``db' = db - alpha`` (MODEL.md eqs. 1-5).
+    Residual (eq. 22): ``E = C_att C_hat^T ~ I - [r x]``, ``r = 1/2 vex(E^T - E)
+    ~ nu - eps``; the SSKF applies ``C(+) = (I - [delta x]) C(-)``.
+
+Event order inside one call (identical for any split of the input at times):
+    for each gyro sample k: every measurement with t_m < t_k (estimate
+    extrapolated from the last gyro time to t_m with the smoothed rate), then
+    the propagation over increment k (bridging a gap first), then measurements
+    with t_m == t_k, then the output row k; measurements after the last gyro
+    sample are processed at the end.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# --- layout of the state arrays (shared by both filters) ------------------------------------
+# float state
+F_C = 0  # 9: C_hat_BI (row-major)
+F_B = 9  # 3: bias estimate (rad/s)
+F_EMA = 12  # 3: smoothed bias-corrected increment (rad per gyro period)
+F_EXTRA = 15  # 3: variance added by bridged gyro gaps since the axis's last correction (SSKF)
+F_P = 18  # 36: EKF covariance of [eps, db], row-major 6x6
+N_F = 54
+# int state
+I_FLAG = 0  # 0 nothing yet, 1 provisional (from init_C_LI), 2 initialised from a measurement
+I_HAS_RATE = 1  # EMA holds a rate
+I_T_STATE = 2  # time the attitude estimate refers to (ns)
+I_T_GYRO = 3  # last gyro sample processed (ns)
+I_T_MEAS = 4  # last measurement processed (ns)
+I_NEXT_DUE = 5  # next correction epoch (ns)
+I_T_CORR = 6  # 3: last correction per axis (ns)
+I_T_INIT = 9  # time of the initialising measurement (ns)
+N_I = 10
+T_NONE = -(2**62)
+
+# --- parameter vectors -------------------------------------------------------------------
+# shared
+P_TG = 0  # gyro period (s)
+P_TUP = 1  # correction interval (s)
+P_SV = 2  # sigma_v
+P_SU = 3  # sigma_u
+P_SE = 4  # sigma_e
+P_SN = 5  # 3: sigma_n per axis
+P_BRIDGE = 8  # variance of the smoothed rate per (rad/s)^2 -> bridged angle variance = this * g^2
+P_ALPHA = 9  # smoothing factor of the rate EMA
+# SSKF
+P_GT = 10  # 3: gain_theta
+P_GB = 13  # 3: gain_bias
+P_PPOST = 16  # 3: P_tt(+)
+P_PFWD = 19  # 3: P_fwd
+P_PTBF = 22  # 3: P_tb,fwd
+P_PBB = 25  # 3: P_bb(+)
+P_PTBP = 28  # 3: P_tb(+)
+# EKF
+P_P0A = 10  # initial attitude variance
+P_P0B = 11  # initial bias variance
+P_GATE = 12  # NIS gate per axis
+P_QA = 13  # per-step Var beta
+P_QAB = 14  # per-step Cov(beta, alpha)
+P_QB = 15  # per-step Var alpha
+N_P = 31
+# integer parameters
+Q_TG_NS = 0
+Q_TUP_NS = 1
+
+# error codes of check_inputs
+E_OK = 0
+E_GYRO_ORDER = 1
+E_GYRO_BEFORE_STATE = 2
+E_GYRO_NONFINITE = 3
+E_MEAS_ORDER = 4
+E_MEAS_BEFORE_STATE = 5
+E_MEAS_NONFINITE = 6
+E_CLI_NONFINITE = 7
+E_INIT_NONFINITE = 8
+
+
+# --- small 3x3 helpers ----------------------------------------------------------------------
+
+
+@njit(cache=True)
+def inc_dcm(t0: float, t1: float, t2: float, out: np.ndarray) -> None:
+    """Second-order incremental DCM of eq. 8, ``I - [t x] + (t t^T - |t|^2 I)/2``, into ``out`` (9,)."""
+    tt = t0 * t0 + t1 * t1 + t2 * t2
+    out[0] = 1.0 + 0.5 * (t0 * t0 - tt)
+    out[1] = t2 + 0.5 * t0 * t1
+    out[2] = -t1 + 0.5 * t0 * t2
+    out[3] = -t2 + 0.5 * t1 * t0
+    out[4] = 1.0 + 0.5 * (t1 * t1 - tt)
+    out[5] = t0 + 0.5 * t1 * t2
+    out[6] = t1 + 0.5 * t2 * t0
+    out[7] = -t0 + 0.5 * t2 * t1
+    out[8] = 1.0 + 0.5 * (t2 * t2 - tt)
+
+
+@njit(cache=True)
+def mul33(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = a @ b`` for flat 3x3 (out must not alias a or b)."""
+    for i in range(3):
+        a0 = a[3 * i]
+        a1 = a[3 * i + 1]
+        a2 = a[3 * i + 2]
+        for j in range(3):
+            out[3 * i + j] = a0 * b[j] + a1 * b[3 + j] + a2 * b[6 + j]
+
+
+@njit(cache=True)
+def mul33_tn(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = a.T @ b`` for flat 3x3."""
+    for i in range(3):
+        for j in range(3):
+            out[3 * i + j] = a[i] * b[j] + a[3 + i] * b[3 + j] + a[6 + i] * b[6 + j]
+
+
+@njit(cache=True)
+def mul33_nt(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = a @ b.T`` for flat 3x3."""
+    for i in range(3):
+        for j in range(3):
+            out[3 * i + j] = (
+                a[3 * i] * b[3 * j] + a[3 * i + 1] * b[3 * j + 1] + a[3 * i + 2] * b[3 * j + 2]
+            )
+
+
+@njit(cache=True)
+def left_mul_inplace(a: np.ndarray, c: np.ndarray, tmp: np.ndarray) -> None:
+    """``c = a @ c`` using ``tmp`` (9,)."""
+    mul33(a, c, tmp)
+    for i in range(9):
+        c[i] = tmp[i]
+
+
+@njit(cache=True)
+def small_rotation_inplace(d0: float, d1: float, d2: float, c: np.ndarray, tmp: np.ndarray) -> None:
+    """``c = (I - [d x]) c`` (eq. 26) for a small correction angle ``d`` (rad)."""
+    for j in range(3):
+        x0 = c[j]
+        x1 = c[3 + j]
+        x2 = c[6 + j]
+        tmp[j] = x0 + d2 * x1 - d1 * x2
+        tmp[3 + j] = -d2 * x0 + x1 + d0 * x2
+        tmp[6 + j] = d1 * x0 - d0 * x1 + x2
+    for i in range(9):
+        c[i] = tmp[i]
+
+
+@njit(cache=True)
+def orthonormalize_inplace(c: np.ndarray, tmp: np.ndarray) -> None:
+    """One step ``C <- C + (I - C C^T) C / 2``: cheap, quadratically convergent re-orthonormalisation."""
+    # tmp[0:9] = I - C C^T
+    for i in range(3):
+        for j in range(3):
+            s = c[3 * i] * c[3 * j] + c[3 * i + 1] * c[3 * j + 1] + c[3 * i + 2] * c[3 * j + 2]
+            tmp[3 * i + j] = (1.0 if i == j else 0.0) - s
+    for i in range(3):
+        for j in range(3):
+            tmp[9 + 3 * i + j] = c[3 * i + j] + 0.5 * (
+                tmp[3 * i] * c[j] + tmp[3 * i + 1] * c[3 + j] + tmp[3 * i + 2] * c[6 + j]
+            )
+    for i in range(9):
+        c[i] = tmp[9 + i]
+
+
+@njit(cache=True)
+def euler321_to_dcm(phi: float, th: float, psi: float, out: np.ndarray) -> None:
+    """``C_BL = R1(phi) R2(theta) R3(psi)`` (3-2-1, passive) into ``out`` (9,)."""
+    cf = math.cos(phi)
+    sf = math.sin(phi)
+    ct = math.cos(th)
+    st = math.sin(th)
+    cp = math.cos(psi)
+    sp = math.sin(psi)
+    out[0] = ct * cp
+    out[1] = ct * sp
+    out[2] = -st
+    out[3] = -cf * sp + sf * st * cp
+    out[4] = cf * cp + sf * st * sp
+    out[5] = sf * ct
+    out[6] = sf * sp + cf * st * cp
+    out[7] = -sf * cp + cf * st * sp
+    out[8] = cf * ct
+
+
+@njit(cache=True)
+def dcm_to_euler321(c: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (rad) of a flat 3-2-1 DCM ``C_BL``."""
+    s = -c[2]
+    if s > 1.0:
+        s = 1.0
+    elif s < -1.0:
+        s = -1.0
+    return math.atan2(c[5], c[8]), math.asin(s), math.atan2(c[1], c[0])
+
+
+@njit(cache=True)
+def dcm_to_quat(c: np.ndarray, q: np.ndarray) -> None:
+    """Scalar-last quaternion of a passive flat DCM (Shepperd, w >= 0), as :func:`toolkit.rotations.dcm_to_quat`."""
+    tr = c[0] + c[4] + c[8]
+    k0 = 1.0 + 2.0 * c[0] - tr
+    k1 = 1.0 + 2.0 * c[4] - tr
+    k2 = 1.0 + 2.0 * c[8] - tr
+    k3 = 1.0 + tr
+    d_x = c[5] - c[7]
+    d_y = c[6] - c[2]
+    d_z = c[1] - c[3]
+    s_xy = c[1] + c[3]
+    s_xz = c[2] + c[6]
+    s_yz = c[5] + c[7]
+    # the largest of 4x^2, 4y^2, 4z^2, 4w^2 keeps the division well conditioned (first on ties)
+    idx = 0
+    best = k0
+    if k1 > best:
+        idx = 1
+        best = k1
+    if k2 > best:
+        idx = 2
+        best = k2
+    if k3 > best:
+        idx = 3
+        best = k3
+    r = math.sqrt(best)
+    if idx == 3:
+        x, y, z, w = d_x / r, d_y / r, d_z / r, r
+    elif idx == 0:
+        x, y, z, w = r, s_xy / r, s_xz / r, d_x / r
+    elif idx == 1:
+        x, y, z, w = s_xy / r, r, s_yz / r, d_y / r
+    else:
+        x, y, z, w = s_xz / r, s_yz / r, r, d_z / r
+    sgn = -0.5 if w < 0 else 0.5
+    x *= sgn
+    y *= sgn
+    z *= sgn
+    w *= sgn
+    nrm = math.sqrt(x * x + y * y + z * z + w * w)
+    q[0] = x / nrm
+    q[1] = y / nrm
+    q[2] = z / nrm
+    q[3] = w / nrm
+
+
+# --- input checks -----------------------------------------------------------------------
+
+
+@njit(cache=True)
+def check_inputs(
+    gyro_t: np.ndarray,
+    dth: np.ndarray,
+    meas_t: np.ndarray,
+    eul: np.ndarray,
+    cli: np.ndarray,
+    init_cli: np.ndarray,
+    ist: np.ndarray,
+) -> tuple[int, int]:
+    """(error code, offending index) for the inputs against the state; (0, -1) when usable."""
+    for i in range(9):
+        if not math.isfinite(init_cli.flat[i]):
+            return E_INIT_NONFINITE, -1
+    last = ist[I_T_GYRO]
+    if ist[I_T_MEAS] > last:
+        last = ist[I_T_MEAS]
+    n = gyro_t.shape[0]
+    for k in range(n):
+        if k == 0:
+            if gyro_t[0] <= last:
+                return E_GYRO_BEFORE_STATE, 0
+        elif gyro_t[k] <= gyro_t[k - 1]:
+            return E_GYRO_ORDER, k
+        for j in range(3):
+            if not math.isfinite(dth[k, j]):
+                return E_GYRO_NONFINITE, k
+    m = meas_t.shape[0]
+    for k in range(m):
+        if k == 0:
+            if meas_t[0] <= last:
+                return E_MEAS_BEFORE_STATE, 0
+        elif meas_t[k] <= meas_t[k - 1]:
+            return E_MEAS_ORDER, k
+        for j in range(3):
+            if math.isinf(eul[k, j]):
+                return E_MEAS_NONFINITE, k
+        for a in range(3):
+            for b in range(3):
+                if not math.isfinite(cli[k, a, b]):
+                    return E_CLI_NONFINITE, k
+    return E_OK, -1
+
+
+# --- shared propagation and measurement preparation ---------------------------------------
+
+
+@njit(cache=True)
+def provisional_init(
+    fs: np.ndarray, ist: np.ndarray, init_cli: np.ndarray, t0: int, tg_ns: int
+) -> None:
+    """No measurement yet: start at C_BI = init_C_LI at the start of the first increment, bias 0."""
+    for a in range(3):
+        for b in range(3):
+            fs[F_C + 3 * a + b] = init_cli[a, b]
+    for i in range(3):
+        fs[F_B + i] = 0.0
+        fs[F_EMA + i] = 0.0
+        fs[F_EXTRA + i] = 0.0
+        ist[I_T_CORR + i] = t0 - tg_ns
+    ist[I_FLAG] = 1
+    ist[I_HAS_RATE] = 0
+    ist[I_T_STATE] = t0 - tg_ns
+
+
+@njit(cache=True)
+def propagate_attitude(
+    fs: np.ndarray,
+    ist: np.ndarray,
+    tk: int,
+    d0: float,
+    d1: float,
+    d2: float,
+    par: np.ndarray,
+    ipar: np.ndarray,
+    s9: np.ndarray,
+    t9: np.ndarray,
+    th: np.ndarray,
+) -> float:
+    """Eqs. 6-9 over one gyro increment; bridge a gap first. Writes theta_hat to ``th``; returns the gap (s, 0 if none)."""
+    tg = par[P_TG]
+    tg_ns = ipar[Q_TG_NS]
+    # theta_hat = phi - T b_hat (eq. 6)
+    th[0] = d0 - tg * fs[F_B]
+    th[1] = d1 - tg * fs[F_B + 1]
+    th[2] = d2 - tg * fs[F_B + 2]
+    gap = 0.0
+    dt_ns = tk - ist[I_T_STATE]
+    if 2 * dt_ns > 3 * tg_ns:
+        # missing increments: rotate with the smoothed rate over the uncovered time
+        gap = (dt_ns - tg_ns) * 1e-9
+        f = gap / tg
+        inc_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
+        left_mul_inplace(s9, fs[F_C : F_C + 9], t9)
+    inc_dcm(th[0], th[1], th[2], s9)
+    left_mul_inplace(s9, fs[F_C : F_C + 9], t9)
+    if ist[I_HAS_RATE] == 1:
+        a = par[P_ALPHA]
+        for i in range(3):
+            fs[F_EMA + i] += a * (th[i] - fs[F_EMA + i])
+    else:
+        for i in range(3):
+            fs[F_EMA + i] = th[i]
+        ist[I_HAS_RATE] = 1
+    ist[I_T_STATE] = tk
+    ist[I_T_GYRO] = tk
+    return gap
+
+
+@njit(cache=True)
+def init_from_measurement(
+    fs: np.ndarray,
+    ist: np.ndarray,
+    tm: int,
+    e0: float,
+    e1: float,
+    e2: float,
+    cli: np.ndarray,
+    par: np.ndarray,
+    s9: np.ndarray,
+    t9: np.ndarray,
+    u9: np.ndarray,
+) -> None:
+    """Initialise C_BI from the first measurement (missing axes: 0 relative to LVLH), bias 0."""
+    euler321_to_dcm(
+        0.0 if math.isnan(e0) else e0,
+        0.0 if math.isnan(e1) else e1,
+        0.0 if math.isnan(e2) else e2,
+        s9,
+    )
+    for a in range(3):
+        for b in range(3):
+            u9[3 * a + b] = cli[a, b]
+    mul33(s9, u9, t9)  # C_att,I = C_BL(meas) C_LI(nav)
+    if ist[I_FLAG] == 1:
+        # the state refers to the last gyro time: carry the measurement back to it
+        f = (tm - ist[I_T_STATE]) * 1e-9 / par[P_TG]
+        inc_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
+        mul33_tn(s9, t9, u9)
+        for i in range(9):
+            fs[F_C + i] = u9[i]
+    else:
+        for i in range(9):
+            fs[F_C + i] = t9[i]
+        ist[I_T_STATE] = tm
+    for i in range(3):
+        fs[F_B + i] = 0.0
+        fs[F_EXTRA + i] = 0.0
+        ist[I_T_CORR + i] = tm
+    ist[I_FLAG] = 2
+    ist[I_T_INIT] = tm
+    ist[I_T_MEAS] = tm  # the caller sets the first epoch I_NEXT_DUE = tm + T_up
+
+
+@njit(cache=True)
+def residual(
+    fs: np.ndarray,
+    ist: np.ndarray,
+    tm: int,
+    e0: float,
+    e1: float,
+    e2: float,
+    cli: np.ndarray,
+    par: np.ndarray,
+    r: np.ndarray,
+    s9: np.ndarray,
+    t9: np.ndarray,
+    u9: np.ndarray,
+    v9: np.ndarray,
+) -> None:
+    """Residual r (eq. 22) of a measurement at ``tm`` against the estimate extrapolated to ``tm``.
+
+    A missing axis (NaN) takes the estimate's own Euler angle, so it contributes
+    (to first order) nothing; the caller does not correct it.
+    """
+    f = (tm - ist[I_T_STATE]) * 1e-9 / par[P_TG]
+    inc_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
+    mul33(s9, fs[F_C : F_C + 9], t9)  # C_hat at tm
+    for a in range(3):
+        for b in range(3):
+            u9[3 * a + b] = cli[a, b]
+    if math.isnan(e0) or math.isnan(e1) or math.isnan(e2):
+        mul33_nt(t9, u9, v9)  # estimated C_BL
+        x0, x1, x2 = dcm_to_euler321(v9)
+        if math.isnan(e0):
+            e0 = x0
+        if math.isnan(e1):
+            e1 = x1
+        if math.isnan(e2):
+            e2 = x2
+    euler321_to_dcm(e0, e1, e2, s9)
+    mul33(s9, u9, v9)  # C_att,I
+    mul33_nt(v9, t9, s9)  # E = C_att,I C_hat_I,n
+    r[0] = 0.5 * (s9[5] - s9[7])
+    r[1] = 0.5 * (s9[6] - s9[2])
+    r[2] = 0.5 * (s9[1] - s9[3])
+
+
+@njit(cache=True)
+def epoch_due(ist: np.ndarray, tm: int) -> bool:
+    """Correction rule: due at the first measurement at or after the next epoch, minus half the last sensor interval."""
+    tol = (tm - ist[I_T_MEAS]) // 2
+    return tm >= ist[I_NEXT_DUE] - tol
+
+
+@njit(cache=True)
+def advance_epoch(ist: np.ndarray, tm: int, tup_ns: int) -> None:
+    """Next epoch on the grid t_init + j T_up, at least T_up/2 after this correction."""
+    nd = ist[I_NEXT_DUE] + tup_ns
+    while nd < tm + tup_ns // 2:
+        nd += tup_ns
+    ist[I_NEXT_DUE] = nd
+
+
+# --- SSKF -------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def sskf_axis_cov(
+    fs: np.ndarray, ist: np.ndarray, par: np.ndarray, t: int, i: int
+) -> tuple[float, float, float]:
+    """Analytic (P_tt, P_tb, P_bb) of axis i at time t (paper sign: P_tb > 0), saw-tooth / dropout growth."""
+    su = par[P_SU]
+    if t == ist[I_T_CORR + i]:
+        return par[P_PPOST + i], par[P_PTBP + i], par[P_PBB + i]
+    tau = (t - ist[I_T_CORR + i]) * 1e-9
+    sv = par[P_SV]
+    ptt = (
+        par[P_PFWD + i]
+        + 2.0 * tau * par[P_PTBF + i]
+        + tau * tau * par[P_PBB + i]
+        + sv * sv * tau
+        + su * su * tau * tau * tau / 3.0
+        + fs[F_EXTRA + i]
+    )
+    ptb = par[P_PTBF + i] + tau * par[P_PBB + i] + 0.5 * su * su * tau * tau
+    pbb = par[P_PBB + i] + su * su * tau
+    return ptt, ptb, pbb
+
+
+@njit(cache=True)
+def sskf_meas(
+    m: int,
+    meas_t: np.ndarray,
+    eul: np.ndarray,
+    cli: np.ndarray,
+    fs: np.ndarray,
+    ist: np.ndarray,
+    par: np.ndarray,
+    ipar: np.ndarray,
+    m_used: np.ndarray,
+    m_innov: np.ndarray,
+    m_isig: np.ndarray,
+    m_nis: np.ndarray,
+    m_dof: np.ndarray,
+    m_cov: np.ndarray,
+    sc: np.ndarray,
+) -> None:
+    """One attitude-sensor sample through the SSKF: initialise, or correct per axis at an epoch (eqs. 22-28)."""
+    tm = meas_t[m]
+    e0 = eul[m, 0]
+    e1 = eul[m, 1]
+    e2 = eul[m, 2]
+    nvalid = (
+        (0 if math.isnan(e0) else 1) + (0 if math.isnan(e1) else 1) + (0 if math.isnan(e2) else 1)
+    )
+    for i in range(3):
+        m_innov[m, i] = np.nan
+        m_isig[m, i] = np.nan
+    m_nis[m] = np.nan
+    m_dof[m] = 0
+    m_used[m] = False
+    r = sc[36:39]
+    if ist[I_FLAG] < 2:
+        if nvalid > 0:
+            init_from_measurement(
+                fs, ist, tm, e0, e1, e2, cli[m], par, sc[0:9], sc[9:18], sc[18:27]
+            )
+            ist[I_NEXT_DUE] = tm + ipar[Q_TUP_NS]
+    elif epoch_due(ist, tm) and nvalid > 0:
+        residual(fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36])
+        nis = 0.0
+        d = sc[39:42]
+        for i in range(3):
+            d[i] = 0.0
+            if math.isnan(eul[m, i]):
+                continue
+            ptt, ptb, pbb = sskf_axis_cov(fs, ist, par, tm, i)
+            sn = par[P_SN + i]
+            s = ptt + sn * sn
+            m_innov[m, i] = r[i]
+            m_isig[m, i] = math.sqrt(s)
+            nis += r[i] * r[i] / s
+            d[i] = par[P_GT + i] * r[i]  # delta_i = (1 - zeta^-2) r_i (eq. 24)
+            fs[F_B + i] -= par[P_GB + i] * r[i]  # eq. 25
+            ist[I_T_CORR + i] = tm
+            fs[F_EXTRA + i] = 0.0
+        small_rotation_inplace(d[0], d[1], d[2], fs[F_C : F_C + 9], sc[0:9])
+        orthonormalize_inplace(fs[F_C : F_C + 9], sc[0:18])
+        m_used[m] = True
+        m_nis[m] = nis
+        m_dof[m] = nvalid
+        advance_epoch(ist, tm, ipar[Q_TUP_NS])
+    ist[I_T_MEAS] = tm
+    for i in range(3):
+        ptt, ptb, pbb = sskf_axis_cov(fs, ist, par, tm, i)
+        m_cov[m, i, i] = ptt
+        # filter error state [eps, b_hat - b]: the cross term has the opposite sign
+        m_cov[m, i, 3 + i] = -ptb
+        m_cov[m, 3 + i, i] = -ptb
+        m_cov[m, 3 + i, 3 + i] = pbb
+
+
+@njit(cache=True)
+def sskf_kernel(
+    gyro_t: np.ndarray,
+    dth: np.ndarray,
+    meas_t: np.ndarray,
+    eul: np.ndarray,
+    cli: np.ndarray,
+    init_cli: np.ndarray,
+    par: np.ndarray,
+    ipar: np.ndarray,
+    fs: np.ndarray,
+    ist: np.ndarray,
+    o_q: np.ndarray,
+    o_b: np.ndarray,
+    o_sa: np.ndarray,
+    o_sb: np.ndarray,
+    o_rate: np.ndarray,
+    m_used: np.ndarray,
+    m_innov: np.ndarray,
+    m_isig: np.ndarray,
+    m_nis: np.ndarray,
+    m_dof: np.ndarray,
+    m_cov: np.ndarray,
+) -> None:
+    """Fold the SSKF over one block of inputs, mutating the state ``fs``/``ist`` (see module doc)."""
+    n = gyro_t.shape[0]
+    nm = meas_t.shape[0]
+    sc = np.zeros(64)
+    th = np.zeros(3)
+    tg = par[P_TG]
+    sv2 = par[P_SV] * par[P_SV]
+    su2 = par[P_SU] * par[P_SU]
+    bridge = par[P_BRIDGE]
+    m = 0
+    for k in range(n):
+        tk = gyro_t[k]
+        while m < nm and meas_t[m] < tk:
+            sskf_meas(
+                m,
+                meas_t,
+                eul,
+                cli,
+                fs,
+                ist,
+                par,
+                ipar,
+                m_used,
+                m_innov,
+                m_isig,
+                m_nis,
+                m_dof,
+                m_cov,
+                sc,
+            )
+            m += 1
+        if ist[I_FLAG] == 0:
+            provisional_init(fs, ist, init_cli, tk, ipar[Q_TG_NS])
+        gap = propagate_attitude(
+            fs, ist, tk, dth[k, 0], dth[k, 1], dth[k, 2], par, ipar, sc[0:9], sc[9:18], th
+        )
+        if gap > 0.0:
+            for i in range(3):
+                fs[F_EXTRA + i] += bridge * gap * gap
+        while m < nm and meas_t[m] == tk:
+            sskf_meas(
+                m,
+                meas_t,
+                eul,
+                cli,
+                fs,
+                ist,
+                par,
+                ipar,
+                m_used,
+                m_innov,
+                m_isig,
+                m_nis,
+                m_dof,
+                m_cov,
+                sc,
+            )
+            m += 1
+        # output row k
+        dcm_to_quat(fs[F_C : F_C + 9], o_q[k])
+        for i in range(3):
+            o_b[k, i] = fs[F_B + i]
+            o_rate[k, i] = th[i] / tg
+            if tk == ist[I_T_CORR + i]:
+                o_sa[k, i] = math.sqrt(par[P_PPOST + i])
+                o_sb[k, i] = math.sqrt(par[P_PBB + i])
+            else:
+                tau = (tk - ist[I_T_CORR + i]) * 1e-9
+                v = (
+                    par[P_PFWD + i]
+                    + tau * (2.0 * par[P_PTBF + i] + tau * par[P_PBB + i])
+                    + sv2 * tau
+                    + su2 * tau * tau * tau / 3.0
+                    + fs[F_EXTRA + i]
+                )
+                o_sa[k, i] = math.sqrt(v)
+                o_sb[k, i] = math.sqrt(par[P_PBB + i] + su2 * tau)
+    while m < nm:
+        sskf_meas(
+            m,
+            meas_t,
+            eul,
+            cli,
+            fs,
+            ist,
+            par,
+            ipar,
+            m_used,
+            m_innov,
+            m_isig,
+            m_nis,
+            m_dof,
+            m_cov,
+            sc,
+        )
+        m += 1
+
+
+# --- EKF --------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def ekf_reset_cov(fs: np.ndarray, par: np.ndarray) -> None:
+    """P = diag(sigma_att0^2 I, sigma_bias0^2 I)."""
+    for i in range(36):
+        fs[F_P + i] = 0.0
+    for i in range(3):
+        fs[F_P + 7 * i] = par[P_P0A]
+        fs[F_P + 7 * (3 + i)] = par[P_P0B]
+
+
+@njit(cache=True)
+def ekf_propagate_cov(
+    p: np.ndarray, c: np.ndarray, t: float, qa: float, qab: float, qb: float, w: np.ndarray
+) -> None:
+    """``P = Phi P Phi^T + Q`` with ``Phi = [[C, -t I], [0, I]]`` (blocks, no 6x6 products).
+
+    With ``P = [[A, X], [X^T, D]]``: ``A' = C A C^T - t (C X + (C X)^T) + t^2 D + qa I``,
+    ``X' = C X - t D - qab I``, ``D' = D + qb I``; ``Q`` is the discrete gyro noise
+    of eqs. 1-5 (Var beta = qa, Var alpha = qb, Cov(beta, alpha) = qab; the bias
+    error is b_hat - b, hence -qab).
+    """
+    # w[0:9] = C A, w[9:18] = C X
+    for i in range(3):
+        c0 = c[3 * i]
+        c1 = c[3 * i + 1]
+        c2 = c[3 * i + 2]
+        for j in range(3):
+            w[3 * i + j] = c0 * p[j] + c1 * p[6 + j] + c2 * p[12 + j]
+            w[9 + 3 * i + j] = c0 * p[3 + j] + c1 * p[9 + j] + c2 * p[15 + j]
+    t2 = t * t
+    for i in range(3):
+        for j in range(i, 3):
+            a = (
+                w[3 * i] * c[3 * j]
+                + w[3 * i + 1] * c[3 * j + 1]
+                + w[3 * i + 2] * c[3 * j + 2]
+                - t * (w[9 + 3 * i + j] + w[9 + 3 * j + i])
+                + t2 * p[6 * (3 + i) + 3 + j]
+            )
+            if i == j:
+                a += qa
+            p[6 * i + j] = a
+            p[6 * j + i] = a
+    for i in range(3):
+        for j in range(3):
+            x = w[9 + 3 * i + j] - t * p[6 * (3 + i) + 3 + j]
+            if i == j:
+                x -= qab
+            p[6 * i + 3 + j] = x
+            p[6 * (3 + j) + i] = x
+    for i in range(3):
+        p[6 * (3 + i) + 3 + i] += qb
+
+
+@njit(cache=True)
+def ekf_scalar_update(
+    p: np.ndarray, xh: np.ndarray, i: int, r: float, rvar: float, gate: float, w: np.ndarray
+) -> tuple[bool, float, float]:
+    """Scalar update of axis i, ``h = -e_i`` (r ~ nu - eps), Joseph form; returns (accepted, innovation, S).
+
+    ``P = (I - K h) P (I - K h)^T + K R K^T``: more robust to rounding than
+    ``P - K h P`` and valid for any K.
+    """
+    innov = r + xh[i]  # r - h x_hat with h x_hat = -x_hat_i
+    s = p[7 * i] + rvar
+    if innov * innov > gate * s:
+        return False, innov, s
+    k = w[0:6]
+    mm = w[6:42]
+    for j in range(6):
+        k[j] = -p[6 * j + i] / s
+    for j in range(6):
+        xh[j] += k[j] * innov
+    # M = (I - K h) P = P + K P[i, :]
+    for j in range(6):
+        for l in range(6):
+            mm[6 * j + l] = p[6 * j + l] + k[j] * p[6 * i + l]
+    # P = M (I - K h)^T + R K K^T = M + M[:, i] K^T + R K K^T, symmetrised
+    for j in range(6):
+        for l in range(j, 6):
+            a = 0.5 * (mm[6 * j + l] + mm[6 * l + j] + mm[6 * j + i] * k[l] + mm[6 * l + i] * k[j])
+            a += rvar * k[j] * k[l]
+            p[6 * j + l] = a
+            p[6 * l + j] = a
+    return True, innov, s
+
+
+@njit(cache=True)
+def ekf_meas(
+    m: int,
+    meas_t: np.ndarray,
+    eul: np.ndarray,
+    cli: np.ndarray,
+    fs: np.ndarray,
+    ist: np.ndarray,
+    par: np.ndarray,
+    ipar: np.ndarray,
+    m_used: np.ndarray,
+    m_innov: np.ndarray,
+    m_isig: np.ndarray,
+    m_nis: np.ndarray,
+    m_dof: np.ndarray,
+    m_rej: np.ndarray,
+    m_cov: np.ndarray,
+    sc: np.ndarray,
+) -> None:
+    """One attitude-sensor sample through the EKF: initialise, or sequential gated scalar updates."""
+    tm = meas_t[m]
+    e0 = eul[m, 0]
+    e1 = eul[m, 1]
+    e2 = eul[m, 2]
+    nvalid = (
+        (0 if math.isnan(e0) else 1) + (0 if math.isnan(e1) else 1) + (0 if math.isnan(e2) else 1)
+    )
+    for i in range(3):
+        m_innov[m, i] = np.nan
+        m_isig[m, i] = np.nan
+        m_rej[m, i] = False
+    m_nis[m] = np.nan
+    m_dof[m] = 0
+    m_used[m] = False
+    r = sc[36:39]
+    p = fs[F_P : F_P + 36]
+    if ist[I_FLAG] < 2:
+        if nvalid > 0:
+            init_from_measurement(
+                fs, ist, tm, e0, e1, e2, cli[m], par, sc[0:9], sc[9:18], sc[18:27]
+            )
+            ist[I_NEXT_DUE] = tm + ipar[Q_TUP_NS]
+            ekf_reset_cov(fs, par)
+    elif epoch_due(ist, tm) and nvalid > 0:
+        residual(fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36])
+        xh = sc[40:46]
+        for j in range(6):
+            xh[j] = 0.0
+        se2 = par[P_SE] * par[P_SE]
+        nis = 0.0
+        dof = 0
+        for i in range(3):
+            if math.isnan(eul[m, i]):
+                continue
+            sn = par[P_SN + i]
+            # readout error on the accumulated angle is white at each measurement: R = sn^2 + se^2
+            ok, innov, s = ekf_scalar_update(p, xh, i, r[i], sn * sn + se2, par[P_GATE], sc[46:100])
+            m_innov[m, i] = innov
+            m_isig[m, i] = math.sqrt(s)
+            if ok:
+                nis += innov * innov / s
+                dof += 1
+            else:
+                m_rej[m, i] = True
+        if dof > 0:
+            # C_true = exp([eps x]) C_hat: remove the estimated error; b_hat -= estimated bias error
+            small_rotation_inplace(-xh[0], -xh[1], -xh[2], fs[F_C : F_C + 9], sc[0:9])
+            orthonormalize_inplace(fs[F_C : F_C + 9], sc[0:18])
+            for i in range(3):
+                fs[F_B + i] -= xh[3 + i]
+            m_used[m] = True
+            m_nis[m] = nis
+            m_dof[m] = dof
+        advance_epoch(ist, tm, ipar[Q_TUP_NS])
+    ist[I_T_MEAS] = tm
+    se2 = par[P_SE] * par[P_SE]
+    for a in range(6):
+        for b in range(6):
+            m_cov[m, a, b] = p[6 * a + b]
+    for i in range(3):
+        m_cov[m, i, i] += se2
+
+
+@njit(cache=True)
+def ekf_kernel(
+    gyro_t: np.ndarray,
+    dth: np.ndarray,
+    meas_t: np.ndarray,
+    eul: np.ndarray,
+    cli: np.ndarray,
+    init_cli: np.ndarray,
+    par: np.ndarray,
+    ipar: np.ndarray,
+    fs: np.ndarray,
+    ist: np.ndarray,
+    o_q: np.ndarray,
+    o_b: np.ndarray,
+    o_sa: np.ndarray,
+    o_sb: np.ndarray,
+    o_rate: np.ndarray,
+    m_used: np.ndarray,
+    m_innov: np.ndarray,
+    m_isig: np.ndarray,
+    m_nis: np.ndarray,
+    m_dof: np.ndarray,
+    m_rej: np.ndarray,
+    m_cov: np.ndarray,
+) -> None:
+    """Fold the EKF over one block of inputs, mutating the state ``fs``/``ist`` (see module doc)."""
+    n = gyro_t.shape[0]
+    nm = meas_t.shape[0]
+    sc = np.zeros(128)
+    th = np.zeros(3)
+    tg = par[P_TG]
+    sv2 = par[P_SV] * par[P_SV]
+    su2 = par[P_SU] * par[P_SU]
+    se2 = par[P_SE] * par[P_SE]
+    p = fs[F_P : F_P + 36]
+    m = 0
+    for k in range(n):
+        tk = gyro_t[k]
+        while m < nm and meas_t[m] < tk:
+            ekf_meas(
+                m,
+                meas_t,
+                eul,
+                cli,
+                fs,
+                ist,
+                par,
+                ipar,
+                m_used,
+                m_innov,
+                m_isig,
+                m_nis,
+                m_dof,
+                m_rej,
+                m_cov,
+                sc,
+            )
+            m += 1
+        if ist[I_FLAG] == 0:
+            provisional_init(fs, ist, init_cli, tk, ipar[Q_TG_NS])
+            ekf_reset_cov(fs, par)
+        ema0 = fs[F_EMA]
+        ema1 = fs[F_EMA + 1]
+        ema2 = fs[F_EMA + 2]
+        gap = propagate_attitude(
+            fs, ist, tk, dth[k, 0], dth[k, 1], dth[k, 2], par, ipar, sc[0:9], sc[9:18], th
+        )
+        if gap > 0.0:
+            # covariance over the bridged time, plus the error of the rate used to bridge it
+            f = gap / tg
+            inc_dcm(ema0 * f, ema1 * f, ema2 * f, sc[0:9])
+            ekf_propagate_cov(
+                p,
+                sc[0:9],
+                gap,
+                sv2 * gap + su2 * gap * gap * gap / 3.0 + par[P_BRIDGE] * gap * gap,
+                0.5 * su2 * gap * gap,
+                su2 * gap,
+                sc[18:36],
+            )
+        inc_dcm(th[0], th[1], th[2], sc[0:9])
+        ekf_propagate_cov(p, sc[0:9], tg, par[P_QA], par[P_QAB], par[P_QB], sc[18:36])
+        while m < nm and meas_t[m] == tk:
+            ekf_meas(
+                m,
+                meas_t,
+                eul,
+                cli,
+                fs,
+                ist,
+                par,
+                ipar,
+                m_used,
+                m_innov,
+                m_isig,
+                m_nis,
+                m_dof,
+                m_rej,
+                m_cov,
+                sc,
+            )
+            m += 1
+        dcm_to_quat(fs[F_C : F_C + 9], o_q[k])
+        for i in range(3):
+            o_b[k, i] = fs[F_B + i]
+            o_rate[k, i] = th[i] / tg
+            o_sa[k, i] = math.sqrt(p[7 * i] + se2)
+            o_sb[k, i] = math.sqrt(p[7 * (3 + i)])
+    while m < nm:
+        ekf_meas(
+            m,
+            meas_t,
+            eul,
+            cli,
+            fs,
+            ist,
+            par,
+            ipar,
+            m_used,
+            m_innov,
+            m_isig,
+            m_nis,
+            m_dof,
+            m_rej,
+            m_cov,
+            sc,
+        )
+        m += 1
+
+
+# --- low-pass filter --------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def lowpass_kernel(
+    x: np.ndarray, b0: float, b1: float, a1: float, st: np.ndarray, y: np.ndarray
+) -> None:
+    """First-order IIR ``y_k = b0 x_k + b1 x_{k-1} - a1 y_{k-1}`` per column; ``st`` = [x_prev(3), y_prev(3)]."""
+    n = x.shape[0]
+    for k in range(n):
+        for j in range(3):
+            v = b0 * x[k, j] + b1 * st[j] - a1 * st[3 + j]
+            st[j] = x[k, j]
+            st[3 + j] = v
+            y[k, j] = v
