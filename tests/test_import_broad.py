@@ -83,3 +83,37 @@ def test_full_trial_import():
     assert len(ch[TRUTH.topic]) == 53240 - 1706  # rows with an optical reference
     assert len(ch[HORIZON.topic]) == 187 - 7  # 1 Hz over 186.3 s; 7 fall where the cameras lost it
     assert any("1706 of 53240 rows have no reference" in line for line in res.report)
+
+
+def _replay(res, tmp_path):
+    from toolkit.replay import ReplayOptions, replay_recording
+    from toolkit.telemetry.importer import write_result
+
+    out = tmp_path / "broad.mcap"
+    write_result(res, out)
+    return replay_recording(out, ReplayOptions(filters=("sskf", "ekf")))
+
+
+def test_slice_replay_bias_converges_to_the_rest_bias_during_the_rest_phase(slice_result, tmp_path):
+    """20 s at rest from a zero bias estimate: both filters reach the rest bias within 0.1 deg/s
+    (the mapping's sigma_u = 1e-4 rad/s^1.5 and 0.5 deg/s initial bias sigma allow it)."""
+    r = _replay(slice_result, tmp_path)
+    for name, o in r.outputs.items():
+        t = o.t_ns * 1e-9
+        b = o.bias_B_rad_s[(t > 17.0) & (t < 19.5)] / DEG
+        assert np.all(np.abs(b - REST_BIAS_DEG_S) < 0.1), name
+
+
+@needs_full
+@pytest.mark.slow
+def test_full_trial_replay_bias_and_attitude(tmp_path):
+    """The whole trial: both filters end (at rest, t > 160 s) within 0.1 deg/s of the rest
+    bias per axis, and follow the optical reference to better than 1 deg RMS per axis."""
+    res, _ = import_file(FULL, mapping="broad", seed=0)
+    r = _replay(res, tmp_path)
+    for name, o in r.outputs.items():
+        t = o.t_ns * 1e-9
+        b = o.bias_B_rad_s[t > 160.0] / DEG
+        assert np.all(np.abs(b - REST_BIAS_DEG_S) < 0.1), name
+        rms = r.summary["filters"][name]["rms_error_deg"]
+        assert max(rms.values()) < 1.0, (name, rms)
