@@ -109,7 +109,12 @@ def test_mcap_library_reads_everything(recording):
     poses = per[S.POSE_TOPIC]
     assert poses[0][2].name == "foxglove.PoseInFrame"
     np.testing.assert_array_equal([m.log_time for m, _, _ in poses], pt)
-    got_q = np.array([[d.pose.orientation.x, d.pose.orientation.y, d.pose.orientation.z, d.pose.orientation.w] for _, d, _ in poses])
+    got_q = np.array(
+        [
+            [d.pose.orientation.x, d.pose.orientation.y, d.pose.orientation.z, d.pose.orientation.w]
+            for _, d, _ in poses
+        ]
+    )
     np.testing.assert_array_equal(got_q, pq)
     assert all(d.frame_id == "lvlh" and d.pose.position.x == 0 for _, d, _ in poses)
     assert [d.timestamp.seconds * 10**9 + d.timestamp.nanos for _, d, _ in poses] == pt.tolist()
@@ -132,7 +137,10 @@ def test_chunked_indexed_summary(recording):
 def test_deterministic_bytes(recording, tmp_path):
     p2 = tmp_path / "again.mcap"
     # a fresh, equal copy of the inputs: same bytes out
-    chans = {k: S.ChannelData(v.spec, v.t_ns.copy(), v.values.copy()) for k, v in recording["chans"].items()}
+    chans = {
+        k: S.ChannelData(v.spec, v.t_ns.copy(), v.values.copy())
+        for k, v in recording["chans"].items()
+    }
     write_recording(p2, chans, **recording["kw"])
     assert p2.read_bytes() == recording["path"].read_bytes()
 
@@ -221,7 +229,9 @@ def test_require_channels(recording):
 def test_topic_filter_matches_full_read(recording):
     full = read_recording(recording["path"])
     part = read_recording(recording["path"], topics=[S.SUN.topic])
-    np.testing.assert_array_equal(part.channels[S.SUN.topic].values, full.channels[S.SUN.topic].values)
+    np.testing.assert_array_equal(
+        part.channels[S.SUN.topic].values, full.channels[S.SUN.topic].values
+    )
 
 
 def test_read_filter_config_errors():
@@ -252,7 +262,9 @@ def test_compiled_kernels_match_python_reference():
     chans = synthetic_channels(20.0, rng)
     payloads = S.encode_rows(S.GYRO, chans[S.GYRO.topic].values)
     recs = W._message_records(4, chans[S.GYRO.topic].t_ns, payloads)
-    buf = np.concatenate([recs.reshape(-1), np.frombuffer(b"\x03" + (5).to_bytes(8, "little") + b"abcde", np.uint8)])
+    buf = np.concatenate(
+        [recs.reshape(-1), np.frombuffer(b"\x03" + (5).to_bytes(8, "little") + b"abcde", np.uint8)]
+    )
     for fn in (R._walk_records, R._walk_records.py_func):
         chan, logt, poff, plen, oop, ooff, olen, bad = fn(buf)
         assert bad == -1 and set(chan.tolist()) == {4}
@@ -274,7 +286,13 @@ def test_readme_documents_every_field():
         assert ch.topic in text and ch.message in text
         for f in ch.fields:
             assert f"`{f.name}`" in text, f"{ch.topic}.{f.name} missing from recordings/README.md"
-    for name in (S.POSE_TOPIC, S.EVENTS_TOPIC, S.METADATA_NAME, W.FILTER_METADATA_NAME, S.ATTACHMENT_NAME):
+    for name in (
+        S.POSE_TOPIC,
+        S.EVENTS_TOPIC,
+        S.METADATA_NAME,
+        W.FILTER_METADATA_NAME,
+        S.ATTACHMENT_NAME,
+    ):
         assert name in text
 
 
@@ -290,26 +308,43 @@ def _rerun() -> str:
 
 def test_rerun_mcap_info_and_convert(recording, tmp_path):
     exe = _rerun()
-    info = subprocess.run([exe, "mcap", "info", str(recording["path"])], capture_output=True, text=True, timeout=120)
+    info = subprocess.run(
+        [exe, "mcap", "info", str(recording["path"])], capture_output=True, text=True, timeout=120
+    )
     assert info.returncode == 0, info.stderr
     for topic in list(recording["chans"]) + [S.POSE_TOPIC, S.EVENTS_TOPIC]:
         assert topic in info.stdout
     assert "toolkit" in info.stdout  # profile
     rrd = tmp_path / "rt.rrd"
-    conv = subprocess.run([exe, "mcap", "convert", str(recording["path"]), "-o", str(rrd)], capture_output=True, text=True, timeout=300)
+    conv = subprocess.run(
+        [exe, "mcap", "convert", str(recording["path"]), "-o", str(rrd)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert conv.returncode == 0, conv.stderr
     assert rrd.stat().st_size > 0
-    pr = subprocess.run([exe, "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=300)
+    pr = subprocess.run(
+        [exe, "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=300
+    )
     assert pr.returncode == 0, pr.stderr
     rows: dict[tuple[str, str], int] = {}
     for m in re.finditer(r"with (\d+) rows .*? - (\S+) - data columns: \[([^\]]*)\]", pr.stdout):
         key = (m.group(2), m.group(3))
         rows[key] = rows.get(key, 0) + int(m.group(1))
-    for topic, cd in recording["chans"].items():  # every message became one row of its protobuf struct
+    for topic, cd in recording[
+        "chans"
+    ].items():  # every message became one row of its protobuf struct
         assert rows[(topic, f"{cd.spec.full_name}:message")] == len(cd)
-    pose_rows = sum(n for (ent, cols), n in rows.items() if ent == S.POSE_TOPIC and "InstancePoses3D:quaternions" in cols)
+    pose_rows = sum(
+        n
+        for (ent, cols), n in rows.items()
+        if ent == S.POSE_TOPIC and "InstancePoses3D:quaternions" in cols
+    )
     assert pose_rows == len(recording["pose"][0])
-    full = subprocess.run([exe, "rrd", "print", "-vvv", str(rrd)], capture_output=True, text=True, timeout=300)
+    full = subprocess.run(
+        [exe, "rrd", "print", "-vvv", str(rrd)], capture_output=True, text=True, timeout=300
+    )
     assert full.returncode == 0, full.stderr
     for ch in S.CHANNELS:  # the protobuf field names survive as struct fields
         for f in ch.fields:

@@ -38,7 +38,10 @@ def info_dict(path: Path) -> dict[str, Any]:
             "gaps": [list(g) for g in rep.gaps.get(topic, [])],
             "dropped": rep.dropped_per_topic.get(topic, {}),
         }
-    for topic, schema_name in ((S.POSE_TOPIC, "foxglove.PoseInFrame"), (S.EVENTS_TOPIC, "foxglove.Log")):
+    for topic, schema_name in (
+        (S.POSE_TOPIC, "foxglove.PoseInFrame"),
+        (S.EVENTS_TOPIC, "foxglove.Log"),
+    ):
         if topic in rep.messages_per_topic:
             channels[topic] = {"schema": schema_name, "messages": rep.messages_per_topic[topic]}
     for topic, n in rep.unknown_topics.items():
@@ -78,7 +81,9 @@ def run_info(path: Path, as_json: bool) -> int:
         from rich.table import Table
 
         con = Console()
-        con.print(f"[bold]{d['path']}[/bold]  scenario: {d['scenario'] or '-'}  messages: {d['total_messages']}")
+        con.print(
+            f"[bold]{d['path']}[/bold]  scenario: {d['scenario'] or '-'}  messages: {d['total_messages']}"
+        )
         tab = Table(show_lines=False)
         for col in ("channel", "schema", "messages", "rate Hz", "first s", "last s", "gaps"):
             tab.add_column(col, justify="right" if col not in ("channel", "schema") else "left")

@@ -139,6 +139,11 @@ class _Cur:
         except UnicodeDecodeError:
             raise _Bad("string is not UTF-8") from None
 
+    def done(self) -> None:
+        """The record must end exactly here (a corrupt inner length shows up as a mismatch)."""
+        if self.p != self.end:
+            raise _Bad("record length does not match its fields")
+
     def map(self) -> dict[str, str]:
         n = self.u32()
         stop = self.p + n
@@ -351,12 +356,14 @@ class _Reader:
         c = _Cur(self.b if buf is None else buf, *body)
         sid, name, enc = c.u16(), c.str(), c.str()
         c.take(c.u32())
+        c.done()
         self.schemas.setdefault(sid, (name, enc))
 
     def add_channel(self, body: tuple[int, int], buf: bytes | None = None) -> None:
         c = _Cur(self.b if buf is None else buf, *body)
         cid, sid, topic, enc = c.u16(), c.u16(), c.str(), c.str()
         c.map()
+        c.done()
         rec = (sid, topic, enc)
         old = self.channels.get(cid)
         if old is None:
@@ -476,7 +483,9 @@ class _Reader:
     def metadata_rec(self, body: tuple[int, int]) -> None:
         c = _Cur(self.b, *body)
         name = c.str()
-        self.metadata.setdefault(name, {}).update(c.map())
+        md = c.map()
+        c.done()
+        self.metadata.setdefault(name, {}).update(md)
 
     def attachment_rec(self, body: tuple[int, int]) -> None:
         s, e = body
@@ -485,6 +494,7 @@ class _Reader:
         name, _media = c.str(), c.str()
         data = c.take(c.u64())
         crc = c.u32()
+        c.done()
         if crc and zlib.crc32(memoryview(self.b)[s : c.p - 4]) != crc:
             raise _Bad(f"attachment '{name}' CRC mismatch")
         try:
@@ -689,29 +699,38 @@ _SIG_BACK = 9 + 8 + 8 + 8 + 4  # opcode + length + t0 + t1 + usize + crc before 
 
 
 def _next_chunk(b: bytes, frm: int) -> int:
-    """Offset of the next plausible chunk record at or after ``frm``, or -1."""
+    """Offset of the next chunk record at or after ``frm`` that parses, or -1.
+
+    Searched by its compression string (``u32 length + "zstd"``), which sits at a
+    fixed distance after the opcode.
+    """
     best = -1
     for sig in _CHUNK_SIGS:
         p = frm + _SIG_BACK
         while True:
             p = b.find(sig, p)
-            if p < 0:
+            if p < 0 or (best >= 0 and p - _SIG_BACK > best):
                 break
             cand = p - _SIG_BACK
-            if cand >= frm and b[cand] == OP_CHUNK:
+            if b[cand] == OP_CHUNK:
                 try:
                     _parse_chunk(b, cand, len(b))
                 except _Bad:
-                    # a truncated last chunk still counts as the place to resume
-                    if cand + 9 <= len(b):
-                        best = cand if best < 0 else min(best, cand)
-                        break
                     p += 1
                     continue
                 best = cand if best < 0 else min(best, cand)
                 break
             p += 1
     return best
+
+
+def _plausible_record(b: bytes, pos: int) -> bool:
+    """A known record header that fits in the file starts at ``pos``."""
+    try:
+        op, _, _ = _record_at(b, pos, len(b))
+    except _Bad:
+        return False
+    return 0x01 <= op <= 0x0F
 
 
 def _read_stream(r: _Reader) -> None:
@@ -785,6 +804,11 @@ def _read_stream(r: _Reader) -> None:
                 r.attachment_rec((s, e))
             elif op == OP_MESSAGE:
                 _top_level_message(r, pos, e)
+            elif op == OP_MESSAGE_INDEX:
+                c = _Cur(b, s, e)
+                c.u16()
+                if c.u32() != e - s - 6:  # a wrong length here would swallow the next chunk
+                    raise _Bad("message index length mismatch")
             elif op == OP_DATA_END:
                 return
             elif op == OP_FOOTER:
