@@ -90,7 +90,9 @@ def orbit_rv(t_s: float, orb: np.ndarray, r_I: np.ndarray, v_I: np.ndarray) -> N
     ``r = a (cos u p + sin u q)`` with the node vector ``p = (cos W, sin W, 0)`` and
     ``q = (-cos i sin W, cos i cos W, sin i)`` (so ``r = a C_OI^T e1`` with
     ``C_OI = R3(u) R1(i) R3(W)``, MODEL.md Table IV); ``u = u0 + n t``,
-    ``W = W0 + W_dot t``. ``v = dr/dt`` including the nodal drift ``W_dot z x r``.
+    ``W = W0 + W_dot t``. ``v = a n (-sin u p + cos u q)``: the circular velocity in
+    the current (precessing) plane, without the ``W_dot z x r`` term of ``dr/dt``
+    (see :mod:`toolkit.sim.orbit`).
     """
     a = orb[ORB_A]
     n = orb[ORB_N]
@@ -107,8 +109,8 @@ def orbit_rv(t_s: float, orb: np.ndarray, r_I: np.ndarray, v_I: np.ndarray) -> N
     r_I[1] = a * (cu * py + su * qy)
     r_I[2] = a * (su * qz)
     an = a * n
-    v_I[0] = an * (-su * px + cu * qx) - raan_rate * r_I[1]
-    v_I[1] = an * (-su * py + cu * qy) + raan_rate * r_I[0]
+    v_I[0] = an * (-su * px + cu * qx)
+    v_I[1] = an * (-su * py + cu * qy)
     v_I[2] = an * (cu * qz)
 
 

@@ -51,8 +51,13 @@ def position_velocity(orbit: Orbit, t_s: ArrayLike) -> tuple[F64, F64]:
     """ECI position (m) and velocity (m/s) at times ``t_s`` (N,) -> (N, 3), (N, 3).
 
     ``r = a (cos u p + sin u q)`` with the node vector ``p = (cos W, sin W, 0)``
-    and ``q = (-cos i sin W, cos i cos W, sin i)``; ``v = dr/dt`` (includes the
-    nodal drift term ``W_dot z x r`` when J2 drift is on).
+    and ``q = (-cos i sin W, cos i cos W, sin i)``; ``v = a n (-sin u p + cos u q)``.
+
+    With J2 drift, ``v`` is the circular velocity in the CURRENT plane: the
+    ``W_dot z x r`` part of ``dr/dt`` (1e-4 of |v|) is left out on purpose, so
+    ``r x v`` is the mean orbit normal and LVLH (formed from r, v as the
+    navigation channel does) follows the precessing plane without a
+    twice-per-orbit 0.007 deg wobble.
     """
     p = orbit_params(orbit)
     t = np.atleast_1d(np.asarray(t_s, dtype=float))
@@ -69,8 +74,6 @@ def position_velocity(orbit: Orbit, t_s: ArrayLike) -> tuple[F64, F64]:
     a = p[K.ORB_A]
     r = a * (cu * node + su * perp)
     v = a * p[K.ORB_N] * (-su * node + cu * perp)
-    v[:, 0] -= raan_rate * r[:, 1]
-    v[:, 1] += raan_rate * r[:, 0]
     return r, v
 
 
