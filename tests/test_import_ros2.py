@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.writer import Writer
 from scipy.spatial.transform import Rotation
 
@@ -362,3 +364,32 @@ def test_decoder_agrees_with_mcap_ros2_support(tmp_path):
         -0.75,
     )
     assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == T0_NS
+
+
+def test_truncated_file_keeps_the_complete_part(tmp_path):
+    """A bag cut short (no summary, a partial chunk): the complete records are converted and
+    the loss is reported (exit code 3)."""
+    path = tmp_path / "bag.mcap"
+    write_fixture(path, seconds=30.0)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: int(path.stat().st_size * 0.6)])
+    assert detect_format(cut) == "ros2"
+    res, _ = import_file(cut, mapping=mapping_file(tmp_path), seed=0)
+    assert res.exit_code == 3
+    assert any("reading stopped at damage" in line for line in res.report)
+    n = len(res.channels[GYRO.topic])
+    assert 0 < n < 2999
+    full, _ = import_file(path, mapping=mapping_file(tmp_path), seed=0)
+    np.testing.assert_array_equal(
+        res.channels[GYRO.topic].values, full.channels[GYRO.topic].values[:n]
+    )
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=400))
+def test_cdr_decoders_raise_only_their_own_error(data):
+    for dec in (decode_imu, decode_quaternion_stamped, decode_pose_stamped):
+        try:
+            dec(data)
+        except CdrError:
+            pass

@@ -419,3 +419,22 @@ def test_run_import_refuses_to_overwrite_the_input(tmp_path):
     data, m = write(tmp_path, make_table(50), mapping_text())
     with pytest.raises(ToolkitError, match="overwrite the input"):
         run_import(data, data, mapping=m, seed=0)
+
+
+def test_cli_exit_codes_and_one_line_errors(tmp_path, capsys):
+    pytest.importorskip("toolkit.telemetry.writer")
+    from toolkit.cli import main
+
+    data, m = write(tmp_path, make_table(300), mapping_text(), "csv")
+    out = tmp_path / "o.mcap"
+    assert main(["import", str(data), "-o", str(out)]) == 2  # a table needs a mapping
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("toolkit: error:") and "--mapping" in err and "\n" not in err
+    assert not out.exists()
+    df = make_table(300)
+    gx = df["gx"].to_numpy().copy()
+    gx[50] = np.nan
+    bad, m = write(tmp_path, df.with_columns(gx=gx), mapping_text(), "csv")
+    assert main(["import", str(bad), "-o", str(out), "--mapping", str(m)]) == 3
+    assert out.exists()
+    assert "damaged" in capsys.readouterr().out

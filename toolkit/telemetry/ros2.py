@@ -26,7 +26,8 @@ import struct
 from pathlib import Path
 
 import numpy as np
-from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
 
 from toolkit.errors import InputError
 from toolkit.telemetry.importer import (
@@ -96,16 +97,41 @@ def decode_pose_stamped(data: bytes) -> tuple[int, tuple[float, ...]]:
     return stamp, _doubles(body, end, pos, 7)[3:7]
 
 
-def mcap_schema_encodings(path: Path) -> set[str]:
-    """Schema encodings of an MCAP file (empty set when it has no readable summary)."""
+def _scan(
+    path: Path, keep: tuple[str, ...]
+) -> tuple[dict[str, str], set[str], dict[str, list], str]:
+    """Read an MCAP file sequentially (no summary needed, so a truncated file still yields its
+    complete records): {topic: schema name}, the schema encodings, {topic: [(log_time, payload), ...]} for channels
+    whose schema is in ``keep``, and a note when reading stopped at damage ("" otherwise)."""
+    schemas: dict[int, tuple[str, str]] = {}
+    chan: dict[int, tuple[str, str]] = {}
+    msgs: dict[str, list] = {}
+    note = ""
     try:
         with open(path, "rb") as fh:
-            summary = make_reader(fh).get_summary()
-    except Exception:  # a damaged MCAP: the conversion reports it with its own message
-        return set()
-    if summary is None:
-        return set()
-    return {s.encoding for s in summary.schemas.values()}
+            for rec in StreamReader(fh, validate_crcs=True).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = (rec.name, rec.encoding)
+                elif isinstance(rec, Channel):
+                    name = schemas.get(rec.schema_id, ("", ""))[0]
+                    chan[rec.id] = (rec.topic, name)
+                    if name in keep:
+                        msgs.setdefault(rec.topic, [])
+                elif isinstance(rec, Message) and rec.channel_id in chan:
+                    topic, name = chan[rec.channel_id]
+                    if name in keep:
+                        msgs[topic].append((rec.log_time, rec.data))
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc})") from None
+    except Exception as exc:  # mcap raises several types for truncation and bad CRCs
+        note = f"mcap: reading stopped at damage ({type(exc).__name__}: {exc}); the rest is lost"
+    topics = {t: n for t, n in chan.values()}
+    return topics, {e for _, e in schemas.values()}, msgs, note
+
+
+def mcap_schema_encodings(path: Path) -> set[str]:
+    """Schema encodings of an MCAP file (read sequentially; damage stops the scan)."""
+    return _scan(path, ())[1]
 
 
 def _pick(topics: dict[str, str], want: tuple[str, ...], given: str, what: str, path: Path) -> str:
@@ -141,73 +167,51 @@ def convert_ros2(
 ) -> ImportResult:
     """Convert a ROS 2 MCAP file with its mapping (pure: nothing is written)."""
     report: list[str] = []
-    damaged = False
-    try:
-        fh = open(path, "rb")
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc})") from None
-    with fh:
-        reader = make_reader(fh)
+    topics, _, msgs, note = _scan(path, (IMU, *REFERENCE_TYPES))
+    damaged = bool(note)
+    if note:
+        report.append(note)
+    r2 = mapping.ros2
+    imu_topic = _pick(topics, (IMU,), r2.imu_topic, "imu_topic", path)
+    # the reference: a named topic (an Imu topic means its own orientation field), else
+    # the only QuaternionStamped/PoseStamped channel, else none
+    ref_topic = ""
+    if r2.reference_topic or any(s in REFERENCE_TYPES for s in topics.values()):
+        ref_topic = _pick(topics, REFERENCE_TYPES, r2.reference_topic, "reference_topic", path)
+    use_log = r2.time_source == "log_time"
+    gyro_t, gyro_w, ref_t, ref_q = [], [], [], []
+    n_in = n_bad = 0
+    for log_time, data in msgs.get(imu_topic, []):
+        n_in += 1
         try:
-            summary = reader.get_summary()
-        except Exception as exc:
-            raise InputError(
-                f"{path}: MCAP summary unreadable ({exc}); the file is damaged"
-            ) from None
-        if summary is None:
-            raise InputError(
-                f"{path}: MCAP file without a summary section; re-record or re-index it"
-            )
-        topics = {
-            ch.topic: summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas else ""
-            for ch in summary.channels.values()
-        }
-        r2 = mapping.ros2
-        imu_topic = _pick(topics, (IMU,), r2.imu_topic, "imu_topic", path)
-        # the reference: a named topic (an Imu topic means its own orientation field), else
-        # the only QuaternionStamped/PoseStamped channel, else none
-        ref_topic = ""
-        if r2.reference_topic or any(s in REFERENCE_TYPES for s in topics.values()):
-            ref_topic = _pick(topics, REFERENCE_TYPES, r2.reference_topic, "reference_topic", path)
-        use_log = r2.time_source == "log_time"
-        gyro_t, gyro_w, ref_t, ref_q = [], [], [], []
-        n_in = n_bad = 0
-        try:
-            for schema, channel, message in reader.iter_messages(
-                topics=[imu_topic, ref_topic] if ref_topic else [imu_topic]
-            ):
-                n_in += 1
-                try:
-                    if channel.topic == imu_topic:
-                        stamp, w, q, qcov0 = decode_imu(message.data)
-                        t = message.log_time if use_log else stamp
-                        gyro_t.append(t)
-                        gyro_w.append(w)
-                        if ref_topic == imu_topic and qcov0 != -1.0:
-                            ref_t.append(t)
-                            ref_q.append(q)
-                    else:
-                        dec = (
-                            decode_pose_stamped
-                            if schema.name == POSE_STAMPED
-                            else decode_quaternion_stamped
-                        )
-                        stamp, q = dec(message.data)
-                        ref_t.append(message.log_time if use_log else stamp)
-                        ref_q.append(q)
-                except CdrError:
-                    n_bad += 1
-        except Exception as exc:  # a truncated chunk: keep what was read
-            report.append(
-                f"mcap: reading stopped early ({type(exc).__name__}: {exc}); the rest is lost"
-            )
-            damaged = True
+            stamp, w, q, qcov0 = decode_imu(data)
+        except CdrError:
+            n_bad += 1
+            continue
+        t = log_time if use_log else stamp
+        gyro_t.append(t)
+        gyro_w.append(w)
+        if ref_topic == imu_topic and qcov0 != -1.0:
+            ref_t.append(t)
+            ref_q.append(q)
+    if ref_topic and ref_topic != imu_topic:
+        dec = (
+            decode_pose_stamped if topics[ref_topic] == POSE_STAMPED else decode_quaternion_stamped
+        )
+        for log_time, data in msgs.get(ref_topic, []):
+            n_in += 1
+            try:
+                stamp, q = dec(data)
+            except CdrError:
+                n_bad += 1
+                continue
+            ref_t.append(log_time if use_log else stamp)
+            ref_q.append(q)
     if n_bad:
         report.append(
             f"mcap: {n_bad} messages could not be decoded (not plain CDR or truncated); dropped"
         )
         damaged = True
-
     gt = np.asarray(gyro_t, dtype=np.int64)
     gw = np.asarray(gyro_w, dtype=float).reshape(-1, 3)
     rt = np.asarray(ref_t, dtype=np.int64)
