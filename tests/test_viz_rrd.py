@@ -1,0 +1,336 @@
+"""The Rerun writer: what goes in comes back out of the .rrd (in display units)."""
+
+from __future__ import annotations
+
+import subprocess
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun")
+
+from toolkit import DEG, HOUR, NS_PER_S  # noqa: E402
+from toolkit.errors import ToolkitError  # noqa: E402
+from toolkit.viz.blueprint import AXES, ERRORS_TAB, steady_state_range  # noqa: E402
+from toolkit.viz.products import example_products  # noqa: E402
+from toolkit.viz.rerun_log import (  # noqa: E402
+    DECIMATE_ABOVE_ROWS,
+    _minmax_indices_1d,
+    change_point_indices,
+    minmax_indices,
+    recording_id_for,
+    write_replay_rrd,
+)
+from toolkit.viz.view import rerun_executable  # noqa: E402
+
+DEG_PER_H = DEG / HOUR
+
+
+# ----------------------------------------------------------------------------- reading back
+
+
+def read_rrd(path: Path) -> dict[str, dict]:
+    """{entity: {"t": int64 ns (temporal rows), component: list of per-row lists, "static": {...}}}."""
+    out: dict[str, dict] = {}
+    for chunk in rr.chunk.RrdReader(path).stream():
+        rb = chunk.to_record_batch()
+        ent = out.setdefault(chunk.entity_path, {"static": {}, "rows": []})
+        data = [n for n in rb.schema.names if not n.startswith("rerun.controls") and n != "sim_time"]
+        if chunk.is_static:
+            for n in data:
+                ent["static"][n] = rb.column(n).to_pylist()[-1]
+            continue
+        t = rb.column("sim_time").cast("int64").to_numpy()
+        cols = {n: rb.column(n).to_pylist() for n in data}
+        for i in range(len(t)):
+            ent["rows"].append((int(t[i]), {n: cols[n][i] for n in data}))
+    for ent in out.values():
+        ent["rows"].sort(key=lambda r: r[0])
+        ent["t"] = np.array([r[0] for r in ent["rows"]], np.int64)
+    return out
+
+
+def column(ent: dict, component: str) -> np.ndarray:
+    """(rows, k) float array of one component over time."""
+    return np.array([r[1][component] for r in ent["rows"]], np.float64)
+
+
+@pytest.fixture(scope="module")
+def products():
+    return example_products(np.random.default_rng(7), duration_s=120.0)
+
+
+@pytest.fixture(scope="module")
+def rrd(tmp_path_factory, products) -> Path:
+    path = tmp_path_factory.mktemp("rrd") / "replay.rrd"
+    write_replay_rrd(path, products)
+    return path
+
+
+@pytest.fixture(scope="module")
+def data(rrd):
+    return read_rrd(rrd)
+
+
+# ----------------------------------------------------------------------------- tests
+
+
+def test_rrd_verify_passes(rrd):
+    res = subprocess.run(
+        [rerun_executable(), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_no_temporary_file_left(rrd):
+    assert [p.name for p in rrd.parent.iterdir()] == ["replay.rrd"]
+
+
+def test_attitude_error_and_sigma_come_back_in_degrees(products, data):
+    for f in products.filters:
+        for j, axis in enumerate(AXES):
+            base = f"/att_error/{axis}/{f.name}"
+            err = data[f"{base}/error_deg"]
+            np.testing.assert_array_equal(err["t"], f.t_ns)
+            np.testing.assert_allclose(
+                column(err, "Scalars:scalars")[:, 0], f.err_att_rad[:, j] / DEG, rtol=1e-12
+            )
+            band = data[f"{base}/sigma_band_deg"]
+            np.testing.assert_array_equal(band["t"], f.t_ns)
+            np.testing.assert_array_equal(column(band, "Measurements:values")[:, 0], 0.0)
+            np.testing.assert_allclose(
+                column(band, "Measurements:variances")[:, 0],
+                (f.sigma_att_rad[:, j] / DEG) ** 2,
+                rtol=1e-12,
+            )
+            lines = column(data[f"{base}/sigma_deg"], "Scalars:scalars")
+            np.testing.assert_allclose(lines[:, 0], f.sigma_att_rad[:, j] / DEG, rtol=1e-12)
+            np.testing.assert_allclose(lines[:, 1], -f.sigma_att_rad[:, j] / DEG, rtol=1e-12)
+            # styling is static and names the filter
+            assert f.label in data[f"{base}/error_deg"]["static"]["SeriesLines:names"][0]
+
+
+def test_bias_error_in_deg_per_hour(products, data):
+    f = products.filters[0]
+    for j, axis in enumerate(AXES):
+        base = f"/bias_error/{axis}/{f.name}"
+        np.testing.assert_allclose(
+            column(data[f"{base}/error_deg_per_h"], "Scalars:scalars")[:, 0],
+            f.err_bias_rad_s[:, j] / DEG_PER_H,
+            rtol=1e-12,
+        )
+        np.testing.assert_allclose(
+            column(data[f"{base}/sigma_band_deg_per_h"], "Measurements:variances")[:, 0],
+            (f.sigma_bias_rad_s[:, j] / DEG_PER_H) ** 2,
+            rtol=1e-12,
+        )
+
+
+def test_analytic_sigma_is_a_horizontal_line_over_the_run(products, data):
+    f = next(f for f in products.filters if f.analytic_sigma_post_rad is not None)
+    for j, axis in enumerate(AXES):
+        ent = data[f"/att_error/{axis}/{f.name}/analytic_sigma_post_deg"]
+        np.testing.assert_array_equal(ent["t"], [f.t_ns[0], f.t_ns[-1]])
+        s = f.analytic_sigma_post_rad[j] / DEG
+        np.testing.assert_allclose(column(ent, "Scalars:scalars"), [[s, -s], [s, -s]], rtol=1e-12)
+    ekf = next(f for f in products.filters if f.analytic_sigma_post_rad is None)
+    assert f"/att_error/roll/{ekf.name}/analytic_sigma_post_deg" not in data
+
+
+def test_consistency_and_sensor_series(products, data):
+    f = products.filters[1]
+    nis = data[f"/consistency/{f.name}/nis"]
+    ok = np.isfinite(f.nis)
+    np.testing.assert_array_equal(nis["t"], f.nis_t_ns[ok])
+    np.testing.assert_allclose(column(nis, "Scalars:scalars")[:, 0], f.nis[ok], rtol=1e-12)
+    # the bounds follow the dof of each sample (2 axes in eclipse, 3 outside)
+    bounds = data[f"/consistency/{f.name}/nis_bounds"]
+    b = column(bounds, "Scalars:scalars")
+    assert {tuple(r) for r in b} == {f.nis_bounds[2], f.nis_bounds[3]}
+    assert data[f"/consistency/{f.name}/nis_bounds"]["static"]["SeriesLines:interpolation_mode"]
+    nees = data[f"/consistency/{f.name}/nees"]
+    np.testing.assert_allclose(column(nees, "Scalars:scalars")[:, 0], f.nees, rtol=1e-12)
+    # measurement error: only where a sample exists (yaw has none in eclipse)
+    yaw = data["/sensors/meas_error/yaw_deg"]
+    have = np.isfinite(products.meas_error_rad[:, 2])
+    assert not have.all()
+    np.testing.assert_array_equal(yaw["t"], products.meas_t_ns[have])
+    np.testing.assert_allclose(
+        column(yaw, "Scalars:scalars")[:, 0], products.meas_error_rad[have, 2] / DEG, rtol=1e-12
+    )
+    # eclipse: change points only, exact under step interpolation
+    ecl = data["/sensors/eclipse"]
+    e = column(ecl, "Scalars:scalars")[:, 0]
+    idx = np.searchsorted(ecl["t"], products.truth_t_ns, side="right") - 1
+    np.testing.assert_array_equal(e[idx], products.eclipse.astype(float))
+    assert len(e) <= 4
+
+
+def test_three_d_and_texts(products, data):
+    q = data["/world/body"]
+    assert len(q["t"]) > 0
+    comp = next(c for c in q["rows"][0][1] if "quaternion" in c.lower())
+    got = np.array([r[1][comp][0] for r in q["rows"]])
+    rows = np.searchsorted(products.truth_t_ns, q["t"])
+    np.testing.assert_allclose(got, products.truth_q_BL[rows], rtol=1e-6, atol=1e-7)
+    assert data["/summary"]["static"]["TextDocument:text"] == [products.summary_table]
+
+
+def test_recording_properties(products, rrd, data):
+    store = rr.chunk.RrdReader(rrd).recordings()[0]
+    assert store.application_id == "toolkit"
+    assert store.recording_id == recording_id_for(products)
+    assert data["/__properties"]["static"]["RecordingInfo:name"] == [products.recording]
+    props = data["/__properties/toolkit"]["static"]
+    assert props["scenario"] == ["synthetic"]
+    assert props["truth_present"] == ["true"]
+    assert props["rerun_decimation"][0].startswith("none")
+
+
+def test_blueprint_first_tab_and_whole_range(rrd):
+    reader = rr.chunk.RrdReader(rrd)
+    [bp] = reader.blueprints()
+    ents: dict[str, dict] = {}
+    for chunk in reader.stream(store=bp):
+        rb = chunk.to_record_batch()
+        e = ents.setdefault(chunk.entity_path, {})
+        for n in rb.schema.names:
+            if not n.startswith("rerun.controls") and n not in ("log_time", "blueprint"):
+                e[n] = rb.column(n).to_pylist()[-1]
+    root = ents["/viewport"]["ViewportBlueprint:root_container"]
+    root = np.asarray(root, np.uint8).ravel().tobytes()
+    tabs = ents[f"/container/{uuid.UUID(bytes=root)}"]
+    assert tabs["ContainerBlueprint:container_kind"] == [1]  # Tabs
+    first = "/" + tabs["ContainerBlueprint:contents"][0].lstrip("/")
+    assert ents[first]["ContainerBlueprint:display_name"] == [ERRORS_TAB]
+    views = [p for p, e in ents.items() if e.get("ViewBlueprint:class_identifier") == ["TimeSeries"]]
+    assert len(views) >= 15
+    for v in views:
+        [rng] = ents[f"{v}/VisibleTimeRanges"]["VisibleTimeRanges:ranges"]
+        assert rng["timeline"] == "sim_time"
+        assert rng["range"] == {"start": None, "end": None} or (
+            rng["range"]["start"]["kind"] == rng["range"]["end"]["kind"] == "infinite"
+        )
+
+
+def test_same_products_same_content(tmp_path, products, data):
+    again = tmp_path / "again.rrd"
+    write_replay_rrd(again, example_products(np.random.default_rng(7), duration_s=120.0))
+    other = read_rrd(again)
+    assert sorted(other) == sorted(data)
+    for ent in data:
+        assert other[ent]["static"] == data[ent]["static"], ent
+        np.testing.assert_array_equal(other[ent]["t"], data[ent]["t"])
+        assert [r[1] for r in other[ent]["rows"]] == [r[1] for r in data[ent]["rows"]], ent
+    assert rr.chunk.RrdReader(again).recordings()[0].recording_id == recording_id_for(products)
+    different = example_products(np.random.default_rng(8), duration_s=120.0)
+    assert recording_id_for(different) != recording_id_for(products)
+
+
+def test_without_truth_logs_estimates_sigma_and_nis_only(tmp_path):
+    p = example_products(np.random.default_rng(3), duration_s=60.0, truth=False)
+    path = tmp_path / "notruth.rrd"
+    write_replay_rrd(path, p)
+    data = read_rrd(path)
+    assert not [e for e in data if e.endswith("/error_deg") or e.endswith("/error_deg_per_h")]
+    assert not [e for e in data if e.startswith("/sensors") or "nees" in e]
+    for f in p.filters:
+        assert f"/att_error/roll/{f.name}/sigma_band_deg" in data
+        assert f"/consistency/{f.name}/nis" in data
+        np.testing.assert_allclose(
+            column(data[f"/estimate/{f.name}/euler_BL_deg"], "Scalars:scalars"),
+            f.est_euler_BL_rad / DEG,
+            rtol=1e-12,
+        )
+    assert data["/__properties/toolkit"]["static"]["truth_present"] == ["false"]
+
+
+def test_missing_directory_is_a_toolkit_error(tmp_path, products):
+    with pytest.raises(ToolkitError, match="does not exist"):
+        write_replay_rrd(tmp_path / "nope" / "x.rrd", products)
+
+
+# ----------------------------------------------------------------------------- decimation
+
+
+def _reference_minmax(t_ns, y, bucket_ns):
+    """Independent numpy reference: per bucket, the first argmin and first argmax of finite y."""
+    b = (t_ns - t_ns[0]) // bucket_ns
+    keep = []
+    for u in np.unique(b):
+        idx = np.flatnonzero(b == u)
+        v = y[idx]
+        fin = np.isfinite(v)
+        if not fin.any():
+            keep.append(idx[0])
+            continue
+        vv = np.where(fin, v, np.inf)
+        keep.append(idx[np.argmin(vv)])
+        keep.append(idx[np.argmax(np.where(fin, v, -np.inf))])
+    return np.unique(keep)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_minmax_decimation_matches_reference_and_py_func(seed):
+    rng = np.random.default_rng(seed)
+    n = 5000
+    t = np.cumsum(rng.integers(50_000_000, 150_000_000, n)).astype(np.int64)
+    y = rng.standard_normal(n)
+    y[rng.random(n) < 0.05] = np.nan
+    y[1000:1030] = np.nan  # whole buckets of NaN keep a gap marker
+    bucket = NS_PER_S
+    ref = _reference_minmax(t, y, bucket)
+    np.testing.assert_array_equal(minmax_indices(t, y, bucket), ref)
+    np.testing.assert_array_equal(_minmax_indices_1d.py_func(t, y, bucket), ref)
+    # the envelope survives: per bucket, the same min and max
+    keep = minmax_indices(t, y, bucket)
+    b_all, b_keep = (t - t[0]) // bucket, (t[keep] - t[0]) // bucket
+    for u in np.unique(b_all)[::37]:
+        v = y[b_all == u]
+        if np.isfinite(v).any():
+            w = y[keep][b_keep == u]
+            assert np.nanmax(w) == np.nanmax(v) and np.nanmin(w) == np.nanmin(v)
+
+
+def test_change_points_reconstruct_a_step_signal():
+    s = np.array([0, 0, 1, 1, 1, 0, 0, 2, 2], int)
+    idx = change_point_indices(s)
+    np.testing.assert_array_equal(idx, [0, 2, 5, 7, 8])
+    recon = s[idx][np.searchsorted(idx, np.arange(len(s)), side="right") - 1]
+    np.testing.assert_array_equal(recon, s)
+
+
+def test_long_replay_is_decimated_with_envelopes_intact(tmp_path):
+    # 2.5 h at 10 Hz: 90,001 gyro steps > DECIMATE_ABOVE_ROWS
+    p = example_products(np.random.default_rng(5), duration_s=9000.0, filters=("sskf",), meas_hz=0.2)
+    f = p.filters[0]
+    assert len(f.t_ns) > DECIMATE_ABOVE_ROWS
+    path = tmp_path / "long.rrd"
+    write_replay_rrd(path, p)
+    data = read_rrd(path)
+    err = data["/att_error/roll/sskf/error_deg"]
+    n_buckets = int(np.ceil((f.t_ns[-1] - f.t_ns[0] + 1) / NS_PER_S))
+    assert n_buckets <= len(err["t"]) <= 2 * n_buckets
+    v = column(err, "Scalars:scalars")[:, 0]
+    full = f.err_att_rad[:, 0] / DEG
+    assert v.max() == full.max() and v.min() == full.min()
+    band = column(data["/att_error/roll/sskf/sigma_band_deg"], "Measurements:variances")[:, 0]
+    np.testing.assert_allclose(np.sqrt(band.max()), (f.sigma_att_rad[:, 0] / DEG).max(), rtol=1e-12)
+    props = data["/__properties/toolkit"]["static"]
+    assert "min/max per 1 s bucket" in props["rerun_decimation"][0]
+
+
+def test_steady_state_range_covers_sigma_and_errors():
+    # 600 s: the synthetic sigma has converged (time constant 60 s) over the second half
+    products = example_products(np.random.default_rng(11), duration_s=600.0)
+    lo, hi = steady_state_range(products, 0)
+    assert lo == -hi
+    t0, t1 = products.steady_state_window_s
+    for f in products.filters:
+        t = f.t_ns / NS_PER_S
+        w = (t >= t0) & (t <= t1)
+        assert hi >= 4 * (f.sigma_att_rad[w, 0] / DEG).max()
+    # it zooms: far below the initial transient
+    assert hi < 0.2 * (products.filters[0].sigma_att_rad[0, 0] / DEG)
