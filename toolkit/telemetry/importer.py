@@ -178,7 +178,7 @@ _TABLES: dict[str, type] = {
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class Mapping_:
+class ImportMapping:
     """A validated mapping file; tables that the file omits are None (or defaults)."""
 
     where: str
@@ -260,13 +260,13 @@ def resolve_mapping(mapping: str | Path) -> tuple[str, str]:
     )
 
 
-def load_mapping(mapping: str | Path) -> Mapping_:
+def load_mapping(mapping: str | Path) -> ImportMapping:
     """Load and validate a mapping (file path or built-in name); errors name file and key."""
     where, text = resolve_mapping(mapping)
     return parse_mapping(text, where)
 
 
-def parse_mapping(text: str, where: str = "<mapping>") -> Mapping_:
+def parse_mapping(text: str, where: str = "<mapping>") -> ImportMapping:
     """Validate mapping TOML text (see the module docstring for the keys)."""
     try:
         raw = tomllib.loads(text)
@@ -296,7 +296,7 @@ def parse_mapping(text: str, where: str = "<mapping>") -> Mapping_:
             f'{where}: [attitude_sensor].columns must list roll, pitch, yaw (yaw may be "") '
             f'when source = "columns"'
         )
-    return Mapping_(
+    return ImportMapping(
         where=where,
         text=text,
         source=t.get("source", SourceInfo()),
@@ -389,7 +389,7 @@ def build_channels(
     ref_q_BI: F64 | None,
     sensor_t_ns: I64 | None,
     sensor_euler: F64 | None,
-    mapping: Mapping_,
+    mapping: ImportMapping,
     rng: np.random.Generator,
     metadata: dict[str, str],
     report: list[str],
@@ -525,7 +525,7 @@ def build_channels(
     return channels, fc
 
 
-def base_metadata(input_path: Path, fmt: str, mapping: Mapping_, seed: int) -> dict[str, str]:
+def base_metadata(input_path: Path, fmt: str, mapping: ImportMapping, seed: int) -> dict[str, str]:
     md = {
         "import.toolkit_version": __version__,
         "import.source_file": input_path.name,

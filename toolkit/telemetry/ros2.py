@@ -31,8 +31,8 @@ from mcap.stream_reader import StreamReader
 
 from toolkit.errors import InputError
 from toolkit.telemetry.importer import (
+    ImportMapping,
     ImportResult,
-    Mapping_,
     base_metadata,
     build_channels,
     rates_to_increments,
@@ -163,7 +163,7 @@ def _sorted_unique(t: np.ndarray, v: np.ndarray, name: str, report: list[str]) -
 
 
 def convert_ros2(
-    path: Path, mapping: Mapping_, *, rng: np.random.Generator, seed: int
+    path: Path, mapping: ImportMapping, *, rng: np.random.Generator, seed: int
 ) -> ImportResult:
     """Convert a ROS 2 MCAP file with its mapping (pure: nothing is written)."""
     report: list[str] = []

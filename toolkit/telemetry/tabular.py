@@ -23,8 +23,8 @@ from toolkit import DEG
 from toolkit.errors import InputError
 from toolkit.rotations import dcm_to_quat, euler321_to_dcm, quat_conjugate
 from toolkit.telemetry.importer import (
+    ImportMapping,
     ImportResult,
-    Mapping_,
     base_metadata,
     build_channels,
     rates_to_increments,
@@ -65,7 +65,7 @@ def _columns(df: pl.DataFrame, names: tuple[str, ...], path: Path, key: str) -> 
 
 
 def convert_table(
-    path: Path, mapping: Mapping_, *, fmt: str, rng: np.random.Generator, seed: int
+    path: Path, mapping: ImportMapping, *, fmt: str, rng: np.random.Generator, seed: int
 ) -> ImportResult:
     """Convert one table with its mapping (pure: nothing is written)."""
     tm = mapping.require("time")
