@@ -18,6 +18,7 @@ angles of B relative to L; NaN for yaw inside ``yaw_gap_s``.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,9 +108,7 @@ def make_data(
     truth_noise: dict | None = None,
 ) -> Synthetic:
     """One seeded run of gyro and attitude-sensor data (noise per ``truth_noise`` or ``cfg``)."""
-    noise = dict(
-        sigma_v=cfg.sigma_v, sigma_u=cfg.sigma_u, sigma_e=cfg.sigma_e, sigma_n=cfg.sigma_n
-    )
+    noise = dict(sigma_v=cfg.sigma_v, sigma_u=cfg.sigma_u, sigma_e=cfg.sigma_e, sigma_n=cfg.sigma_n)
     if truth_noise:
         noise.update(truth_noise)
     sv, su, se = noise["sigma_v"], noise["sigma_u"], noise["sigma_e"]
@@ -184,3 +183,25 @@ def slice_inputs(inp: FilterInputs, t_lo_ns: int, t_hi_ns: int) -> FilterInputs:
         meas_C_LI=inp.meas_C_LI[m],
         init_C_LI=inp.init_C_LI,
     )
+
+
+@contextlib.contextmanager
+def pure_python_kernels():
+    """Swap every compiled kernel of ``toolkit.estimators._kernels`` for its ``.py_func``.
+
+    ``py_func`` looks its helpers up in the module's globals at call time, so with all
+    of them swapped the whole fold runs as plain Python: the reference the compiled
+    code is compared with.
+    """
+    from numba.core.registry import CPUDispatcher
+
+    from toolkit.estimators import _kernels
+
+    saved = {k: v for k, v in vars(_kernels).items() if isinstance(v, CPUDispatcher)}
+    try:
+        for k, v in saved.items():
+            setattr(_kernels, k, v.py_func)
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(_kernels, k, v)
