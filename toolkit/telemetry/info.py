@@ -85,8 +85,12 @@ def run_info(path: Path, as_json: bool) -> int:
             f"[bold]{d['path']}[/bold]  scenario: {d['scenario'] or '-'}  messages: {d['total_messages']}"
         )
         tab = Table(show_lines=False)
-        for col in ("channel", "schema", "messages", "rate Hz", "first s", "last s", "gaps"):
-            tab.add_column(col, justify="right" if col not in ("channel", "schema") else "left")
+        tab.add_column(
+            "channel", no_wrap=True, min_width=18
+        )  # topics stay whole; schema may shrink
+        tab.add_column("schema")
+        for col in ("messages", "rate Hz", "first s", "last s", "gaps"):
+            tab.add_column(col, justify="right", no_wrap=True)
         for topic, c in d["channels"].items():
             rate = c.get("rate_hz")
             tab.add_row(
