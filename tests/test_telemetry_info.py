@@ -46,7 +46,7 @@ def test_info_dict(rec):
     assert g["first_ns"] == int(chans[S.GYRO.topic].t_ns[0]) and g["last_ns"] == int(
         chans[S.GYRO.topic].t_ns[-1]
     )
-    # the synthetic sun sensor is silent 29 s of every 100 s: 4 gaps (the last one has no "after")
+    # the synthetic sun sensor is silent 29 s of every 100 s; the 4th silence runs to the end: 3 gaps
     assert len(d["channels"][S.SUN.topic]["gaps"]) == 3
     assert d["channels"][S.POSE_TOPIC]["messages"] == 400
     assert "scenario_toml" in d["metadata"][S.METADATA_NAME]
