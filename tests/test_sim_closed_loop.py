@@ -297,3 +297,37 @@ def test_bad_estimates_and_configs_raise_toolkit_errors():
         simulate(s.replace(estimator={"onboard": "sskf"}))
     with pytest.raises(ConfigError, match=r"duration_s"):
         simulate(_scn(0.2))
+
+
+def test_saturation_bounds_torque_and_still_settles():
+    lim = 3e-3
+    out = simulate(_scn(400.0, control={"max_torque_Nm": lim}))
+    tq = out.channels[ACTUATORS.topic].values[:, :3]
+    assert np.abs(tq).max() == lim  # it does saturate, and never exceeds the limit
+    e_deg = np.abs(out.channels[TRUTH.topic].cols(*EULER)) / DEG
+    assert e_deg[300:].max() < 0.01
+
+
+def test_gravity_gradient_is_a_disturbance_and_off_by_default():
+    s = _scn(600.0)
+    assert not s.spacecraft.gravity_gradient
+    ref = simulate(s)
+    out = simulate(s.replace(spacecraft={"gravity_gradient": True}))
+    H = out.channels[TRUTH.topic].cols(*H_I)
+    assert np.abs(H - H[0]).max() / np.linalg.norm(H[0]) > 1e-5
+    # 20/20/10 inertia near LVLH: the torque is small and the loop still holds the attitude
+    e_deg = np.abs(out.channels[TRUTH.topic].cols(*EULER)) / DEG
+    assert e_deg[300:].max() < 0.01
+    assert not np.array_equal(out.channels[TRUTH.topic].values, ref.channels[TRUTH.topic].values)
+
+
+def test_sim_never_imports_the_estimators():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, toolkit.sim, toolkit.sim.closed_loop, toolkit.sim.sensors, toolkit.sim.control;"
+        "bad = [m for m in sys.modules if m.startswith('toolkit.estimators')];"
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

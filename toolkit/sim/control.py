@@ -10,7 +10,8 @@ of B relative to LVLH, with omega_BL = omega_BI - C_BL omega_LI); at the
 command (zero Euler angles) it is the paper's (0, -n, 0). The integral is a
 rectangle sum ``sum_{i <= j} e_i T_ctrl`` including the current tick. Gains
 from :attr:`toolkit.config.Control.gains`; optional per-axis saturation
-``[control].max_torque_Nm`` (0 = none; no anti-windup). The compiled law is
+``[control].max_torque_Nm`` (0 = none) with conditional-integration
+anti-windup (a saturated axis's integral is frozen while it saturates). The compiled law is
 :func:`toolkit.sim.kernels.pid_torque`; :class:`PID` wraps it for tests and
 other callers.
 """

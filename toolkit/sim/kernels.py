@@ -392,7 +392,8 @@ def pid_torque(
     damps the rate relative to LVLH (MODEL.md: omega_BL = omega_BI - C_BL omega_LI).
     ``integ`` (3,) accumulates ``e * T_ctrl`` including the current sample
     (rectangle rule at the controller rate). Saturation per axis when
-    ``pf[PF_MAXTQ] > 0``.
+    ``pf[PF_MAXTQ] > 0``, with conditional integration: the integral of an axis
+    whose torque saturates is frozen for that tick (anti-windup).
     """
     a_p = pf[PF_GAINS]
     a_i = pf[PF_GAINS + 1]
@@ -402,19 +403,25 @@ def pid_torque(
     C = np.empty((3, 3))
     euler321_to_dcm(euler_hat, C)
     u = np.empty(3)
+    e = np.empty(3)
     for i in range(3):
-        e = wrap_pi(pf[PF_CMD + i] - euler_hat[i])
-        integ[i] += e * t_ctrl
+        e[i] = wrap_pi(pf[PF_CMD + i] - euler_hat[i])
         w_com = -n * C[i, 1]
-        u[i] = a_p * e + a_i * integ[i] + a_d * (w_com - omega_hat[i])
+        u[i] = a_p * e[i] + a_i * (integ[i] + e[i] * t_ctrl) + a_d * (w_com - omega_hat[i])
     lim = pf[PF_MAXTQ]
     for i in range(3):
         g = pf[PF_J + 3 * i] * u[0] + pf[PF_J + 3 * i + 1] * u[1] + pf[PF_J + 3 * i + 2] * u[2]
+        saturated = False
         if lim > 0.0:
             if g > lim:
                 g = lim
+                saturated = True
             elif g < -lim:
                 g = -lim
+                saturated = True
+        if not saturated:
+            # conditional integration (anti-windup): a saturated axis does not accumulate
+            integ[i] += e[i] * t_ctrl
         out[i] = g
 
 
