@@ -110,6 +110,27 @@ def inc_dcm(t0: float, t1: float, t2: float, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def rotvec_dcm(t0: float, t1: float, t2: float, out: np.ndarray) -> None:
+    """Exact ``exp(-[t x])`` (Rodrigues) into ``out`` (9,): for bridged gaps, where the angle is not small."""
+    a2 = t0 * t0 + t1 * t1 + t2 * t2
+    if a2 < 1e-12:
+        inc_dcm(t0, t1, t2, out)  # second order is exact to rounding here
+        return
+    a = math.sqrt(a2)
+    s = math.sin(a) / a
+    c = (1.0 - math.cos(a)) / a2
+    out[0] = 1.0 - c * (t1 * t1 + t2 * t2)
+    out[1] = s * t2 + c * t0 * t1
+    out[2] = -s * t1 + c * t0 * t2
+    out[3] = -s * t2 + c * t1 * t0
+    out[4] = 1.0 - c * (t0 * t0 + t2 * t2)
+    out[5] = s * t0 + c * t1 * t2
+    out[6] = s * t1 + c * t2 * t0
+    out[7] = -s * t0 + c * t2 * t1
+    out[8] = 1.0 - c * (t0 * t0 + t1 * t1)
+
+
+@njit(cache=True)
 def mul33(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """``out = a @ b`` for flat 3x3 (out must not alias a or b)."""
     for i in range(3):
@@ -350,7 +371,7 @@ def propagate_attitude(
         # missing increments: rotate with the smoothed rate over the uncovered time
         gap = (dt_ns - tg_ns) * 1e-9
         f = gap / tg
-        inc_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
+        rotvec_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
         left_mul_inplace(s9, fs[F_C : F_C + 9], t9)
     inc_dcm(th[0], th[1], th[2], s9)
     left_mul_inplace(s9, fs[F_C : F_C + 9], t9)
@@ -936,7 +957,7 @@ def ekf_kernel(
         if gap > 0.0:
             # covariance over the bridged time, plus the error of the rate used to bridge it
             f = gap / tg
-            inc_dcm(ema0 * f, ema1 * f, ema2 * f, sc[0:9])
+            rotvec_dcm(ema0 * f, ema1 * f, ema2 * f, sc[0:9])
             ekf_propagate_cov(
                 p,
                 sc[0:9],

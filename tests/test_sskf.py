@@ -1,0 +1,333 @@
+"""Steady-state Kalman filter: kernels, frames, epochs, sigma, gaps, resumability, errors."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from synthetic import (
+    DEG,
+    OUTPUT_FIELDS,
+    attitude_errors,
+    make_data,
+    paper_config,
+    pure_python_kernels,
+    split_run,
+)
+
+from toolkit import rotations
+from toolkit.errors import ConfigError, InputError
+from toolkit.estimators import _kernels as K
+from toolkit.estimators.sskf import run_sskf, sskf_params
+from toolkit.estimators.steady_state import dropout_variance
+from toolkit.estimators.types import FilterInputs
+
+NOISE_FREE = dict(sigma_v=0.0, sigma_u=0.0, sigma_e=0.0, sigma_n=(0.0, 0.0, 0.0))
+
+
+def test_kernel_helpers_match_rotations() -> None:
+    rng = np.random.default_rng(3)
+    out = np.empty(9)
+    q = np.empty(4)
+    rots = Rotation.random(200, random_state=rng)
+    # 180 deg turns about each axis and their neighbours exercise every Shepperd branch
+    extra = Rotation.from_rotvec(np.vstack([np.eye(3) * np.pi, np.eye(3) * (np.pi - 1e-3)]))
+    for r in list(rots) + list(extra):
+        c = r.as_matrix().T  # passive C_BI of the active rotation (toolkit contract)
+        K.dcm_to_quat(c.ravel().copy(), q)
+        np.testing.assert_allclose(q, rotations.dcm_to_quat(c), atol=1e-14)
+        eul = rotations.dcm_to_euler321(c)
+        np.testing.assert_allclose(np.array(K.dcm_to_euler321(c.ravel().copy())), eul, atol=1e-13)
+        K.euler321_to_dcm(eul[0], eul[1], eul[2], out)
+        np.testing.assert_allclose(out.reshape(3, 3), rotations.euler321_to_dcm(eul), atol=1e-14)
+    for t in rng.normal(scale=1e-2, size=(50, 3)):
+        K.inc_dcm(t[0], t[1], t[2], out)
+        np.testing.assert_allclose(out.reshape(3, 3), rotations.incremental_dcm(t), atol=1e-16)
+    for t in np.vstack([rng.normal(scale=1.0, size=(20, 3)), [[1e-7, 0, 0], [0, 0, 0]]]):
+        K.rotvec_dcm(t[0], t[1], t[2], out)
+        np.testing.assert_allclose(
+            out.reshape(3, 3), rotations.rotation_vector_to_dcm(t), atol=1e-15
+        )
+    # one cheap re-orthonormalisation step squares a small orthogonality error
+    c = rots[0].as_matrix() + rng.normal(scale=1e-6, size=(3, 3))
+    flat = c.ravel().copy()
+    K.orthonormalize_inplace(flat, np.empty(18))
+    cc = flat.reshape(3, 3)
+    assert np.abs(cc @ cc.T - np.eye(3)).max() < 1e-11  # from ~1e-6
+    np.testing.assert_allclose(cc, rotations.orthonormalize(c), atol=1e-11)
+
+
+def test_noise_free_data_is_tracked_exactly() -> None:
+    """Frames, signs and the second-order increment: without noise the estimate stays on the truth."""
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(1), duration_s=1200.0, cfg=cfg, truth_noise=NOISE_FREE)
+    out, _ = run_sskf(d.inputs, cfg)
+    err = attitude_errors(out.q_BI, d.C_BI_true)
+    t = out.t_ns * 1e-9
+    assert t[np.abs(err).max(axis=1) > 1e-3][-1] < 1.0  # LVLH start until the first sample at 1 s
+    assert np.abs(err[t >= 1.0]).max() < 1e-8
+    assert np.abs(out.bias_B_rad_s).max() < 1e-11
+    # rate estimate theta_hat / T_gyro (eq. 29) against the exact body rotation
+    theta = rotations.dcm_to_rotation_vector(d.C_BI_true[1:] @ np.swapaxes(d.C_BI_true[:-1], 1, 2))
+    np.testing.assert_allclose(out.rate_BI_B_rad_s[1:], theta / cfg.t_gyro_s, atol=1e-12)
+
+
+def test_constant_bias_is_learned_with_the_right_sign() -> None:
+    """Noise-free data with a constant gyro bias: the bias estimate converges to it."""
+    cfg = paper_config(sigma_u=1e-7, sigma_v=1e-6)  # faster bias loop than the paper's
+    b0 = np.array([2e-5, -1e-5, 1.5e-5])
+    d = make_data(
+        np.random.default_rng(2), duration_s=3000.0, cfg=cfg, bias0_rad_s=b0, truth_noise=NOISE_FREE
+    )
+    out, _ = run_sskf(d.inputs, cfg)
+    np.testing.assert_allclose(out.bias_B_rad_s[-1], b0, rtol=1e-4)
+    err = attitude_errors(out.q_BI, d.C_BI_true)
+    assert np.abs(err[-100:]).max() < 0.02 * np.abs(err[1000:2000]).max()
+
+
+def test_reported_sigma_is_the_saw_tooth_of_the_closed_form() -> None:
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(4), duration_s=300.0, cfg=cfg)
+    out, _ = run_sskf(d.inputs, cfg)
+    _, _, ss = sskf_params(cfg)
+    used = np.flatnonzero(out.meas_used)
+    t_init = d.inputs.meas_t_ns[0]
+    np.testing.assert_array_equal(
+        d.inputs.meas_t_ns[used], t_init + 3_000_000_000 * np.arange(1, len(used) + 1)
+    )
+    k_corr = np.searchsorted(out.t_ns, d.inputs.meas_t_ns[used])
+    np.testing.assert_allclose(
+        out.sigma_att_rad[k_corr], np.sqrt(ss.p_theta_post)[None].repeat(len(used), 0), rtol=1e-14
+    )
+    # just before the next correction: P(tau = T_up - T_gyro); at tau = T_up it would be P(-)
+    before = k_corr[1:] - 1
+    p_before = dropout_variance(
+        ss, cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, cfg.t_update_s - cfg.t_gyro_s
+    )
+    np.testing.assert_allclose(
+        out.sigma_att_rad[before] ** 2, p_before[None].repeat(len(before), 0), rtol=1e-12
+    )
+    assert np.all(out.sigma_att_rad[k_corr[0] :] <= np.sqrt(ss.p_theta_prior) * (1 + 1e-12))
+    # innovation sigma at a correction is zeta sigma_n (eq. 19)
+    np.testing.assert_allclose(
+        out.innovation_sigma_rad[used],
+        np.sqrt(ss.innovation_var)[None].repeat(len(used), 0),
+        rtol=1e-12,
+    )
+    np.testing.assert_array_equal(out.nis_dof[used], 3)
+    assert not out.rejected.any()
+    # cov_post: per-axis blocks of the error state [eps, b_hat - b]
+    c = out.cov_post[used[-1]]
+    np.testing.assert_allclose(np.diag(c)[:3], ss.p_theta_post, rtol=1e-14)
+    np.testing.assert_allclose(np.diag(c)[3:], ss.p_bias_post, rtol=1e-14)
+    np.testing.assert_allclose(np.diag(c[:3, 3:]), -ss.p_theta_bias_post, rtol=1e-14)
+    assert c[0, 1] == 0.0 and c[0, 4] == 0.0
+
+
+def test_update_epochs_with_jittered_sensor_times() -> None:
+    """Every T_up = 3 s on the grid of the first measurement, with +-0.1 s sensor jitter."""
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(5), duration_s=600.0, cfg=cfg)
+    jitter = np.random.default_rng(6).integers(
+        -100_000_000, 100_000_000, size=len(d.inputs.meas_t_ns)
+    )
+    inp = dataclasses.replace(d.inputs, meas_t_ns=d.inputs.meas_t_ns + jitter)
+    out, _ = run_sskf(inp, cfg)
+    used = np.flatnonzero(out.meas_used)
+    np.testing.assert_array_equal(used, np.arange(3, len(inp.meas_t_ns), 3))
+    assert not out.meas_used[0] and np.isnan(out.innovation_rad[0]).all()  # initialisation sample
+
+
+def test_missing_yaw_is_not_corrected_and_its_sigma_grows_by_the_dropout_formula() -> None:
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(7), duration_s=400.0, cfg=cfg, yaw_gap_s=(100.0, 1e9))
+    out, _ = run_sskf(d.inputs, cfg)
+    _, _, ss = sskf_params(cfg)
+    t_m = d.inputs.meas_t_ns * 1e-9
+    late = out.meas_used & (t_m > 100.0)
+    assert np.isnan(out.innovation_rad[late, 2]).all()
+    assert np.isfinite(out.innovation_rad[late, :2]).all()
+    np.testing.assert_array_equal(out.nis_dof[late], 2)
+    t_last_yaw = t_m[out.meas_used & (t_m < 100.0)].max()
+    t = out.t_ns * 1e-9
+    sel = t > t_last_yaw
+    p = dropout_variance(ss, cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, (t[sel] - t_last_yaw)[:, None])
+    np.testing.assert_allclose(out.sigma_att_rad[sel, 2] ** 2, p[:, 2], rtol=1e-9)
+    # the formula itself, written out (paper sign convention, P_tb > 0)
+    tau = 300.0
+    explicit = (
+        ss.p_theta_fwd[2]
+        + 2 * tau * ss.p_theta_bias_fwd[2]
+        + tau**2 * ss.p_bias_post[2]
+        + cfg.sigma_v**2 * tau
+        + cfg.sigma_u**2 * tau**3 / 3
+    )
+    assert float(
+        dropout_variance(ss, cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, tau)[2]
+    ) == pytest.approx(explicit, rel=1e-14)
+
+
+def test_gyro_samples_before_the_first_measurement_start_at_lvlh() -> None:
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(8), duration_s=200.0, cfg=cfg)
+    keep = d.inputs.meas_t_ns > 20_000_000_000
+    inp = dataclasses.replace(
+        d.inputs,
+        meas_t_ns=d.inputs.meas_t_ns[keep],
+        meas_euler_BL_rad=d.inputs.meas_euler_BL_rad[keep],
+        meas_C_LI=d.inputs.meas_C_LI[keep],
+    )
+    out, _ = run_sskf(inp, cfg)
+    c0 = rotations.incremental_dcm(inp.gyro_dtheta_B_rad[0]) @ inp.init_C_LI
+    np.testing.assert_allclose(rotations.quat_to_dcm(out.q_BI[0]), c0, atol=1e-14)
+    err = attitude_errors(out.q_BI, d.C_BI_true)
+    t = out.t_ns * 1e-9
+    assert np.abs(err[t < 20.0]).max() > 0.1 * DEG  # body wobbles ~0.5 deg about LVLH
+    assert np.all(
+        np.abs(err[t > 21.0]) < 5 * np.asarray(cfg.sigma_n)
+    )  # re-initialised from the sensor
+
+
+def test_gyro_gap_is_bridged_and_widens_sigma() -> None:
+    cfg = paper_config()
+    # pure orbit-rate Earth pointing: the rate is constant, so bridging is exact up to rounding
+    d = make_data(
+        np.random.default_rng(9), duration_s=300.0, cfg=cfg, truth_noise=NOISE_FREE, wobble_deg=0.0
+    )
+    t = d.inputs.gyro_t_ns * 1e-9
+    drop = (t > 100.05) & (t < 106.0)  # 5.9 s of gyro samples lost
+    inp = dataclasses.replace(
+        d.inputs,
+        gyro_t_ns=d.inputs.gyro_t_ns[~drop],
+        gyro_dtheta_B_rad=d.inputs.gyro_dtheta_B_rad[~drop],
+    )
+    out, _ = run_sskf(inp, cfg)
+    err = attitude_errors(out.q_BI, d.C_BI_true[~drop])
+    tt = out.t_ns * 1e-9
+    k = np.flatnonzero(tt > 106.0)[0]
+    assert np.abs(err[k]).max() < 1e-9
+    par, _, ss = sskf_params(cfg)
+    gap = tt[k] - tt[k - 1] - cfg.t_gyro_s
+    t_used = inp.meas_t_ns[out.meas_used] * 1e-9
+    t_corr = t_used[t_used < tt[k]].max()  # the last correction (made before the gap)
+    assert t_corr <= tt[k - 1]
+    p = dropout_variance(ss, cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, tt[k] - t_corr)
+    np.testing.assert_allclose(out.sigma_att_rad[k] ** 2, p + par[K.P_BRIDGE] * gap**2, rtol=1e-12)
+    assert np.all(out.sigma_att_rad[k] > out.sigma_att_rad[k - 1])
+
+
+def test_measurements_between_gyro_samples() -> None:
+    """Sensor clock 50 ms after the gyro clock: the estimate carried to t_m keeps the accuracy."""
+    cfg = paper_config()
+    errs = []
+    for off in (0.0, 0.05):
+        d = make_data(np.random.default_rng(10), duration_s=1500.0, cfg=cfg, meas_offset_s=off)
+        out, _ = run_sskf(d.inputs, cfg)
+        errs.append(attitude_errors(out.q_BI, d.C_BI_true)[3000:])
+    sig = np.asarray(cfg.sigma_n)
+    # same noise draws: the two runs differ only by the timing, far below sigma(+)
+    assert np.sqrt(np.mean((errs[0] - errs[1]) ** 2, axis=0)).max() < 0.02 * sig.min()
+
+
+@pytest.mark.parametrize("cuts", ["half_second", "random"])
+def test_blockwise_equals_whole_run_bitwise(cuts: str) -> None:
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(11), duration_s=120.0, cfg=cfg, yaw_gap_s=(40.0, 70.0))
+    t = d.inputs.gyro_t_ns
+    # a gyro gap too, so bridging is split across blocks as well
+    keep = (t < 50_000_000_000) | (t > 52_000_000_000)
+    inp = dataclasses.replace(
+        d.inputs, gyro_t_ns=t[keep], gyro_dtheta_B_rad=d.inputs.gyro_dtheta_B_rad[keep]
+    )
+    whole, s_whole = run_sskf(inp, cfg)
+    if cuts == "half_second":  # the closed loop at 2 Hz: 5 gyro samples and <= 1 measurement
+        edges = list(range(500_000_000, 120_000_000_000, 500_000_000))
+    else:
+        edges = sorted(np.random.default_rng(12).integers(0, 120_000_000_000, size=60).tolist())
+    parts, s_parts = split_run(run_sskf, inp, cfg, edges)
+    for f in OUTPUT_FIELDS:
+        np.testing.assert_array_equal(parts[f], getattr(whole, f), err_msg=f)
+    np.testing.assert_array_equal(s_parts.floats, s_whole.floats)
+    np.testing.assert_array_equal(s_parts.ints, s_whole.ints)
+
+
+def test_compiled_kernel_agrees_with_py_func() -> None:
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(13), duration_s=60.0, cfg=cfg, yaw_gap_s=(20.0, 30.0))
+    t = d.inputs.gyro_t_ns
+    keep = (t < 40_000_000_000) | (t > 42_000_000_000)
+    inp = dataclasses.replace(
+        d.inputs, gyro_t_ns=t[keep], gyro_dtheta_B_rad=d.inputs.gyro_dtheta_B_rad[keep]
+    )
+    fast, _ = run_sskf(inp, cfg)
+    with pure_python_kernels():
+        assert not hasattr(K.sskf_kernel, "py_func") and not hasattr(K.inc_dcm, "py_func")
+        slow, _ = run_sskf(inp, cfg)
+    assert hasattr(K.sskf_kernel, "py_func")
+    for f in OUTPUT_FIELDS:
+        a, b = getattr(fast, f), getattr(slow, f)
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(
+                a, b, rtol=1e-12, atol=1e-12 * max(np.nanmax(np.abs(b)), 1e-300), err_msg=f
+            )
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=f)
+
+
+def _tiny(**over) -> FilterInputs:
+    kw = dict(
+        gyro_t_ns=np.array([100_000_000, 200_000_000], dtype=np.int64),
+        gyro_dtheta_B_rad=np.zeros((2, 3)),
+        meas_t_ns=np.array([200_000_000], dtype=np.int64),
+        meas_euler_BL_rad=np.zeros((1, 3)),
+        meas_C_LI=np.eye(3)[None],
+        init_C_LI=np.eye(3),
+    )
+    kw.update(over)
+    return FilterInputs(**kw)
+
+
+def test_bad_inputs_give_one_line_errors() -> None:
+    cfg = paper_config()
+    with pytest.raises(InputError, match="gyro channel.*ascending"):
+        run_sskf(_tiny(gyro_t_ns=np.array([200_000_000, 100_000_000])), cfg)
+    with pytest.raises(InputError, match="gyro channel.*non-finite.*sample 1"):
+        run_sskf(_tiny(gyro_dtheta_B_rad=np.array([[0, 0, 0], [np.nan, 0, 0.0]])), cfg)
+    with pytest.raises(InputError, match="attitude-sensor channel.*NaN"):
+        run_sskf(_tiny(meas_euler_BL_rad=np.array([[np.inf, 0, 0.0]])), cfg)
+    with pytest.raises(InputError, match="navigation channel"):
+        run_sskf(_tiny(meas_C_LI=np.full((1, 3, 3), np.nan)), cfg)
+    _, st = run_sskf(_tiny(), cfg)
+    with pytest.raises(InputError, match="time order"):
+        run_sskf(_tiny(), cfg, st)
+    with pytest.raises(ConfigError, match="another filter config"):
+        run_sskf(_tiny(gyro_t_ns=np.array([300_000_000, 400_000_000]), meas_t_ns=np.zeros(0, dtype=np.int64),
+                       meas_euler_BL_rad=np.zeros((0, 3)), meas_C_LI=np.zeros((0, 3, 3))),
+                 paper_config(t_update_s=6.0), st)  # fmt: skip
+    with pytest.raises(ConfigError, match="sigma_n"):
+        run_sskf(_tiny(), paper_config(sigma_n=(1e-3, 0.0, 1e-3)))
+    for err in (InputError, ConfigError):
+        assert "\n" not in str(err("a\nb"))
+
+
+def test_empty_blocks_and_measurement_only_blocks() -> None:
+    cfg = paper_config()
+    empty = _tiny(
+        gyro_t_ns=np.zeros(0, dtype=np.int64),
+        gyro_dtheta_B_rad=np.zeros((0, 3)),
+        meas_t_ns=np.zeros(0, dtype=np.int64),
+        meas_euler_BL_rad=np.zeros((0, 3)),
+        meas_C_LI=np.zeros((0, 3, 3)),
+    )
+    out, st = run_sskf(empty, cfg)
+    assert out.q_BI.shape == (0, 4) and not st.initialized
+    only_meas = dataclasses.replace(
+        empty,
+        meas_t_ns=np.array([5], dtype=np.int64),
+        meas_euler_BL_rad=np.zeros((1, 3)),
+        meas_C_LI=np.eye(3)[None],
+    )
+    out, st = run_sskf(only_meas, cfg, st)
+    assert st.initialized and out.cov_post.shape == (1, 6, 6)
