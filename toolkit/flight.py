@@ -27,7 +27,9 @@ class SskfOnboard:
     so replaying a recording reproduces the logged estimate.
     """
 
-    def __init__(self, cfg: FilterConfig, *, lpf_enabled: bool, omega_LI_L: NDArray[np.float64]) -> None:
+    def __init__(
+        self, cfg: FilterConfig, *, lpf_enabled: bool, omega_LI_L: NDArray[np.float64]
+    ) -> None:
         self.cfg = cfg
         self.lpf_enabled = lpf_enabled
         self._state = None
@@ -67,18 +69,24 @@ class SskfOnboard:
                 )
             self._last = (out.q_BI[-1].copy(), out.bias_B_rad_s[-1].copy(), rate[-1].copy())
         if self._last is None:
-            # before the first gyro sample: the filter's initial attitude, LVLH rate
-            q_BI = np.asarray(self._state.q_BI if hasattr(self._state, "q_BI") else rot.dcm_to_quat(C_LI_now))
-            if len(inputs.meas_t_ns) and not hasattr(self._state, "q_BI"):
-                e = np.nan_to_num(inputs.meas_euler_BL_rad[0])
-                q_BI = rot.dcm_to_quat(rot.euler321_to_dcm(e) @ inputs.meas_C_LI[0])
-            C_BI = rot.quat_to_dcm(q_BI)
-            C_BL = C_BI @ np.asarray(C_LI_now).T
-            self._last = (q_BI, np.zeros(3), C_BL @ self._omega_LI_L)
+            # before the first gyro sample: the filter's initial attitude (from the t = 0
+            # measurement when there is one), zero bias, and the LVLH rate as the rate estimate
+            from toolkit.estimators import _kernels as K
+
+            fs = self._state.floats
+            C_BI = fs[K.F_C : K.F_C + 9].reshape(3, 3).copy()
+            self._last = (
+                rot.dcm_to_quat(C_BI),
+                fs[K.F_B : K.F_B + 3].copy(),
+                C_BI @ np.asarray(C_LI_now).T @ self._omega_LI_L,
+            )
         q_BI, bias, rate = self._last
         C_BL = rot.quat_to_dcm(q_BI) @ np.asarray(C_LI_now).T
         return OnboardEstimate(
-            q_BI=q_BI, euler_BL_rad=rot.dcm_to_euler321(C_BL), bias_B_rad_s=bias, omega_BI_B_rad_s=rate
+            q_BI=q_BI,
+            euler_BL_rad=rot.dcm_to_euler321(C_BL),
+            bias_B_rad_s=bias,
+            omega_BI_B_rad_s=rate,
         )
 
 

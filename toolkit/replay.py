@@ -35,7 +35,9 @@ REQUIRED = (schema.GYRO.topic, schema.HORIZON.topic, schema.NAVIGATION.topic)
 # --- sensors -> filter inputs ---------------------------------------------------------------
 
 
-def _interp_nav_C_LI(nav: ChannelData, t_ns: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+def _interp_nav_C_LI(
+    nav: ChannelData, t_ns: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """LVLH ``C_LI`` at ``t_ns`` from navigation samples.
 
     Exact where a navigation sample has the same time; otherwise cubic Hermite
@@ -98,8 +100,12 @@ def filter_inputs_from_channels(
             f"{int((~ok).sum())} attitude-sensor epochs outside the navigation span were not used"
         )
     if len(nav) == 0:
-        raise InputError(f"channel {schema.NAVIGATION.topic} has no samples; replay needs navigation")
-    init = rot.lvlh_dcm(nav.cols("r_x_m", "r_y_m", "r_z_m")[0], nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")[0])
+        raise InputError(
+            f"channel {schema.NAVIGATION.topic} has no samples; replay needs navigation"
+        )
+    init = rot.lvlh_dcm(
+        nav.cols("r_x_m", "r_y_m", "r_z_m")[0], nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")[0]
+    )
     return FilterInputs(
         gyro_t_ns=gyro.t_ns,
         gyro_dtheta_B_rad=gyro.cols("dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad"),
@@ -169,7 +175,10 @@ def evaluate_filter(
         c_true = rot.quat_to_dcm(tq)
         err_att = rot.attitude_error_B(c_est, c_true)
         err_angle = np.linalg.norm(err_att, axis=1)
-        err_bias = out.bias_B_rad_s[idx] - truth.cols("gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s")[keep]
+        err_bias = (
+            out.bias_B_rad_s[idx]
+            - truth.cols("gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s")[keep]
+        )
         # NEES at sensor epochs that have truth, against the filter's covariance after the epoch
         common, i_meas, i_truth = np.intersect1d(inputs.meas_t_ns, t_eval, return_indices=True)
         if len(common):
@@ -179,9 +188,13 @@ def evaluate_filter(
             nees6 = np.full(len(common), np.nan)
             nees3 = np.full(len(common), np.nan)
             if good.any():
-                nees6[good] = np.einsum("ni,ni->n", x[good], np.linalg.solve(cov[good], x[good][..., None])[..., 0])
+                nees6[good] = np.einsum(
+                    "ni,ni->n", x[good], np.linalg.solve(cov[good], x[good][..., None])[..., 0]
+                )
                 xa = x[good, :3]
-                nees3[good] = np.einsum("ni,ni->n", xa, np.linalg.solve(cov[good][:, :3, :3], xa[..., None])[..., 0])
+                nees3[good] = np.einsum(
+                    "ni,ni->n", xa, np.linalg.solve(cov[good][:, :3, :3], xa[..., None])[..., 0]
+                )
             nees_t = common
     return FilterEvaluation(
         name=out.name,
@@ -227,7 +240,9 @@ class ReplayResult:
     rrd_path: Path | None = None
 
 
-def _resolve_filter_config(data: Any, opts: ReplayOptions, path: Path, gyro: ChannelData) -> FilterConfig:
+def _resolve_filter_config(
+    data: Any, opts: ReplayOptions, path: Path, gyro: ChannelData
+) -> FilterConfig:
     cfg = getattr(data, "filter_config", None)
     if cfg is None and data.scenario_toml:
         cfg = filter_config(scenario_from_toml(data.scenario_toml, f"{path} (scenario metadata)"))
@@ -253,7 +268,9 @@ def _resolve_filter_config(data: Any, opts: ReplayOptions, path: Path, gyro: Cha
     return cfg
 
 
-def run_filters(inputs: FilterInputs, cfg: FilterConfig, names: tuple[str, ...]) -> dict[str, FilterOutput]:
+def run_filters(
+    inputs: FilterInputs, cfg: FilterConfig, names: tuple[str, ...]
+) -> dict[str, FilterOutput]:
     """Run the requested filters on the same inputs."""
     from toolkit.estimators.ekf import run_ekf
     from toolkit.estimators.sskf import run_sskf
@@ -267,7 +284,9 @@ def run_filters(inputs: FilterInputs, cfg: FilterConfig, names: tuple[str, ...])
     return out
 
 
-def _eclipse_mask(channels: Mapping[str, ChannelData], t_ns: NDArray[np.int64]) -> NDArray[np.bool_]:
+def _eclipse_mask(
+    channels: Mapping[str, ChannelData], t_ns: NDArray[np.int64]
+) -> NDArray[np.bool_]:
     truth = channels.get(schema.TRUTH.topic)
     if truth is not None and len(truth):
         i = np.clip(_sample_index(truth.t_ns, t_ns), 0, len(truth) - 1)
@@ -296,29 +315,20 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     evals = {n: evaluate_filter(o, ch, inputs) for n, o in outputs.items()}
     has_truth = schema.TRUTH.topic in ch and len(ch[schema.TRUTH.topic]) > 0
 
-    # steady-state window from the data (the first filter with errors decides; both are reported)
-    window = None
-    t0_s = inputs.gyro_t_ns[0] * 1e-9 if len(inputs.gyro_t_ns) else 0.0
+    # the steady-state window and the samples its statistics use, both from the data
     first = next(iter(evals.values()))
     t_eval_s = first.t_ns * 1e-9
-    sunlit = ~_eclipse_mask(ch, first.t_ns)
-    if has_truth:
-        wins = [
-            consistency.steady_state_window(e.t_ns * 1e-9, e.err_att_rad, e.sigma_att_rad)
-            for e in evals.values()
-        ]
-        wins = [w for w in wins if w is not None]
-        if wins:
-            window = (max(w[0] for w in wins), min(w[1] for w in wins))
-    if window is None and len(t_eval_s):
-        # without truth (or no convergence found): the second half of the run
-        window = (float(t_eval_s[0] + 0.5 * (t_eval_s[-1] - t_eval_s[0])), float(t_eval_s[-1]))
+    t0_s = float(inputs.gyro_t_ns[0]) * 1e-9 if len(inputs.gyro_t_ns) else 0.0
+    eclipse = _eclipse_mask(ch, first.t_ns)
+    window, stats_mask, recovery = _steady_state_selection(evals, t_eval_s, eclipse, has_truth)
 
     summary_filters: dict[str, Any] = {}
     for n, e in evals.items():
         o = outputs[n]
-        in_win = (e.t_ns * 1e-9 >= window[0]) & (e.t_ns * 1e-9 <= window[1]) & sunlit
-        meas_in_win = (inputs.meas_t_ns * 1e-9 >= window[0]) & (inputs.meas_t_ns * 1e-9 <= window[1])
+        in_win = stats_mask
+        meas_in_win = (inputs.meas_t_ns * 1e-9 >= window[0]) & (
+            inputs.meas_t_ns * 1e-9 <= window[1]
+        )
         nees_mask = None
         if e.nees_t_ns is not None:
             nees_mask = (e.nees_t_ns * 1e-9 >= window[0]) & (e.nees_t_ns * 1e-9 <= window[1])
@@ -326,6 +336,7 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
             err_att_rad=None if e.err_att_rad is None else e.err_att_rad[in_win],
             sigma_att_rad=e.sigma_att_rad[in_win],
             nees=None if e.nees is None else e.nees[nees_mask],
+            nees_dof=6 if e.nees is not None else None,
             nis=o.nis[meas_in_win],
             nis_dof=o.nis_dof[meas_in_win],
             rejected=o.rejected,
@@ -333,16 +344,25 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
         summary_filters[n]["label"] = FILTER_LABELS[n]
         if e.err_att_rad is not None:
             summary_filters[n]["transient_s"] = {
-                ax: _maybe(consistency.transient_time(e.t_ns * 1e-9 - t0_s, e.err_att_rad[:, i], e.sigma_att_rad[:, i]))
+                ax: _maybe(
+                    consistency.transient_time(
+                        e.t_ns * 1e-9 - t0_s, e.err_att_rad[:, i], e.sigma_att_rad[:, i]
+                    )
+                )
                 for i, ax in enumerate(AXES)
             }
             summary_filters[n]["rms_bias_error_deg_s"] = {
-                ax: float(np.sqrt(np.mean(e.err_bias_rad_s[in_win, i] ** 2)) / DEG) for i, ax in enumerate(AXES)
+                ax: float(np.sqrt(np.mean(e.err_bias_rad_s[in_win, i] ** 2)) / DEG)
+                for i, ax in enumerate(AXES)
             }
+        if n in recovery:
+            summary_filters[n]["eclipse_recovery_s"] = recovery[n]
         if n == "sskf":
             from toolkit.estimators.steady_state import steady_state
 
-            ss = steady_state(cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, np.asarray(cfg.sigma_n), cfg.t_update_s)
+            ss = steady_state(
+                cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, np.asarray(cfg.sigma_n), cfg.t_update_s
+            )
             summary_filters[n]["analytic_sigma_post_deg"] = {
                 ax: float(np.sqrt(ss.p_theta_post[i]) / DEG) for i, ax in enumerate(AXES)
             }
@@ -354,13 +374,19 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     summary = {
         "recording": str(path),
         "toolkit_version": __version__,
-        "duration_s": float((inputs.gyro_t_ns[-1] - inputs.gyro_t_ns[0]) / NS_PER_S) if len(inputs.gyro_t_ns) else 0.0,
+        "duration_s": float((inputs.gyro_t_ns[-1] - inputs.gyro_t_ns[0]) / NS_PER_S)
+        if len(inputs.gyro_t_ns)
+        else 0.0,
         "truth": bool(has_truth),
         "steady_state_window_s": [float(window[0]), float(window[1])] if window else None,
-        "steady_state_window_rule": "from the data: see toolkit.analysis.consistency.steady_state_window; "
-        "eclipse epochs excluded from the statistics",
+        "steady_state_window_rule": "start found from the data before the first eclipse "
+        "(toolkit.analysis.consistency.steady_state_window); statistics exclude eclipse epochs and "
+        "each filter's measured recovery after them",
+        "statistics_samples": int(stats_mask.sum()),
         "t_update_s": cfg.t_update_s,
-        "eclipse_time_s": float(np.sum(~sunlit) * (np.median(np.diff(t_eval_s)) if len(t_eval_s) > 1 else 0.0)),
+        "eclipse_time_s": float(
+            np.sum(eclipse) * (np.median(np.diff(t_eval_s)) if len(t_eval_s) > 1 else 0.0)
+        ),
         "filters": summary_filters,
         "input": {
             "messages": int(data.total_messages),
@@ -387,7 +413,10 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     if opts.parquet_path is not None:
         _atomic_parquet(pl.concat(list(tables.values()), how="diagonal"), Path(opts.parquet_path))
     if opts.summary_json_path is not None:
-        _atomic_text(json.dumps(summary, indent=2, allow_nan=False, default=_json_default), Path(opts.summary_json_path))
+        _atomic_text(
+            json.dumps(_finite(summary), indent=2, allow_nan=False, default=_json_default),
+            Path(opts.summary_json_path),
+        )
     if opts.rrd_path is not None:
         from toolkit.viz.rerun_log import write_replay_rrd
 
@@ -396,8 +425,87 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     return result
 
 
+def _intervals(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """[start, stop) index runs where ``mask`` is True."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def _steady_state_selection(
+    evals: Mapping[str, FilterEvaluation],
+    t_s: NDArray[np.float64],
+    eclipse: NDArray[np.bool_],
+    has_truth: bool,
+) -> tuple[tuple[float, float], NDArray[np.bool_], dict[str, dict[str, float | None]]]:
+    """Window, statistics mask and per-filter eclipse recovery times (s).
+
+    The window starts where every filter's error has settled (found from the
+    data before the first eclipse, so a dropout does not push it back) and ends
+    with the run. Its statistics leave out eclipse epochs and, after each
+    eclipse, the time each axis of each filter takes to re-enter its 1-sigma
+    band (``transient_time`` on the post-eclipse segment; the longest is used).
+    """
+    from toolkit.analysis import consistency
+
+    n = len(t_s)
+    if n == 0:
+        return (0.0, 0.0), np.zeros(0, bool), {}
+    t_end = float(t_s[-1])
+    runs = _intervals(eclipse)
+    pre = runs[0][0] if runs else n
+    window = None
+    if has_truth:
+        starts = []
+        for e in evals.values():
+            w = None
+            if pre >= 20:
+                w = consistency.steady_state_window(
+                    t_s[:pre], e.err_att_rad[:pre], e.sigma_att_rad[:pre]
+                )
+            if w is None:
+                w = consistency.steady_state_window(t_s, e.err_att_rad, e.sigma_att_rad)
+            if w is not None:
+                starts.append(w[0])
+        if len(starts) == len(evals):
+            window = (max(starts), t_end)
+    if window is None:
+        # no truth, or no settling found: the second half of the run
+        window = (float(t_s[0] + 0.5 * (t_end - t_s[0])), t_end)
+    mask = (t_s >= window[0]) & (t_s <= window[1]) & ~eclipse
+    recovery: dict[str, dict[str, float | None]] = {}
+    if has_truth:
+        for k, (_, b) in enumerate(runs):
+            if b >= n:
+                continue
+            nxt = runs[k + 1][0] if k + 1 < len(runs) else n
+            seg = slice(b, nxt)
+            worst = 0.0
+            for name, e in evals.items():
+                rec = recovery.setdefault(name, {})
+                for i, ax in enumerate(AXES):
+                    r = consistency.transient_time(
+                        t_s[seg], e.err_att_rad[seg, i], e.sigma_att_rad[seg, i]
+                    )
+                    key = f"{ax}_after_{t_s[b]:.0f}s"
+                    rec[key] = None if r is None else float(r)
+                    worst = max(worst, r if r is not None else t_s[nxt - 1] - t_s[b])
+            mask &= ~((t_s >= t_s[b]) & (t_s < t_s[b] + worst))
+    return window, mask, recovery
+
+
 def _maybe(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _finite(o: Any) -> Any:
+    """NaN/inf -> None so the JSON is standard (a missing statistic, e.g. no truth)."""
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if isinstance(o, (float, np.floating)) and not math.isfinite(float(o)):
+        return None
+    return o
 
 
 def _json_default(o: Any) -> Any:
@@ -439,7 +547,11 @@ def _table(name: str, e: FilterEvaluation, o: FilterOutput, inputs: FilterInputs
     )
     df = df.join(nis, on="t_ns", how="left")
     if e.nees_t_ns is not None:
-        df = df.join(pl.DataFrame({"t_ns": e.nees_t_ns, "nees": e.nees, "nees_att": e.nees_att}), on="t_ns", how="left")
+        df = df.join(
+            pl.DataFrame({"t_ns": e.nees_t_ns, "nees": e.nees, "nees_att": e.nees_att}),
+            on="t_ns",
+            how="left",
+        )
     return df
 
 
@@ -486,7 +598,9 @@ def build_products(result: ReplayResult, data: Any):
         if n == "sskf":
             from toolkit.estimators.steady_state import steady_state
 
-            ss = steady_state(cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, np.asarray(cfg.sigma_n), cfg.t_update_s)
+            ss = steady_state(
+                cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, np.asarray(cfg.sigma_n), cfg.t_update_s
+            )
             analytic_post = np.sqrt(ss.p_theta_post)
             analytic_prior = np.sqrt(ss.p_theta_prior)
         dofs = sorted({int(d) for d in np.unique(o.nis_dof) if d > 0})
@@ -550,18 +664,26 @@ def build_products(result: ReplayResult, data: Any):
         properties=props,
         scenario_toml=data.scenario_toml,
         filters=fps,
-        steady_state_window_s=tuple(s["steady_state_window_s"]) if s["steady_state_window_s"] else None,
+        steady_state_window_s=tuple(s["steady_state_window_s"])
+        if s["steady_state_window_s"]
+        else None,
         meas_t_ns=inputs.meas_t_ns,
         meas_error_rad=meas_err,
         truth_t_ns=truth.t_ns if has_truth else None,
         eclipse=(truth.col("in_eclipse") > 0.5) if has_truth else None,
         pointing_error_rad=truth.cols("roll_rad", "pitch_rad", "yaw_rad") if has_truth else None,
-        h_total_I=truth.cols("h_total_I_x_Nms", "h_total_I_y_Nms", "h_total_I_z_Nms") if has_truth else None,
+        h_total_I=truth.cols("h_total_I_x_Nms", "h_total_I_y_Nms", "h_total_I_z_Nms")
+        if has_truth
+        else None,
         h_total_rel_change=h_rel,
         truth_q_BL=_truth_q_BL(truth, ch) if has_truth else None,
         control_t_ns=act.t_ns if act is not None and len(act) else None,
-        torque_B_Nm=act.cols("torque_x_Nm", "torque_y_Nm", "torque_z_Nm") if act is not None and len(act) else None,
-        wheel_momentum_B_Nms=act.cols("wheel_momentum_x_Nms", "wheel_momentum_y_Nms", "wheel_momentum_z_Nms")
+        torque_B_Nm=act.cols("torque_x_Nm", "torque_y_Nm", "torque_z_Nm")
+        if act is not None and len(act)
+        else None,
+        wheel_momentum_B_Nms=act.cols(
+            "wheel_momentum_x_Nms", "wheel_momentum_y_Nms", "wheel_momentum_z_Nms"
+        )
         if act is not None and len(act)
         else None,
         summary_table=summary_markdown(result.summary),
@@ -586,7 +708,7 @@ def summary_rows(summary: Mapping[str, Any]) -> list[list[str]]:
             rms = f.get("rms_error_deg", {}) or {}
             rows.append(
                 [
-                    f.get("label", n),
+                    n.upper(),
                     ax,
                     _fmt(rms.get(ax)),
                     _fmt(f["sigma_deg"][ax]),
@@ -610,7 +732,15 @@ def _pct(x: float | None) -> str:
     return "-" if x is None or x == {} else f"{100 * x:.0f} %"
 
 
-HEADER = ["filter", "axis", "RMS error (deg)", "reported 1σ (deg)", "RMS/σ", "within 1σ", "within 3σ"]
+HEADER = [
+    "filter",
+    "axis",
+    "RMS error (deg)",
+    "reported 1σ (deg)",
+    "RMS/σ",
+    "within 1σ",
+    "within 3σ",
+]
 
 
 def summary_markdown(summary: Mapping[str, Any]) -> str:
@@ -632,7 +762,9 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
             f"rejected measurements {f.get('rejected_measurements', 0)}"
         )
     inp = summary["input"]
-    lines.append(f"- input: {inp['messages']:,} messages, {inp['lost_messages']:,} lost, damaged: {inp['damaged']}")
+    lines.append(
+        f"- input: {inp['messages']:,} messages, {inp['lost_messages']:,} lost, damaged: {inp['damaged']}"
+    )
     return "\n".join(lines)
 
 
@@ -660,7 +792,9 @@ def print_summary(result: ReplayResult) -> None:
         )
     inp = s["input"]
     if inp["damaged"] or inp["lost_messages"] or inp["issues"]:
-        c.print(f"[yellow]input: {inp['lost_messages']:,} messages lost; damaged: {inp['damaged']}[/]")
+        c.print(
+            f"[yellow]input: {inp['lost_messages']:,} messages lost; damaged: {inp['damaged']}[/]"
+        )
         for line in inp["damage"] + inp["issues"]:
             c.print(f"  [yellow]- {line}[/]")
     if result.rrd_path is not None:
@@ -689,7 +823,13 @@ def demo_scenario(duration_s: float | None = None, seed: int | None = None):
     return load_scenario("paper", scenario=over, sun={"sun_sensor_outages_s": outages})
 
 
-def run_demo(*, out_dir: Path, duration_s: float | None = None, seed: int | None = None, progress: bool = True) -> int:
+def run_demo(
+    *,
+    out_dir: Path,
+    duration_s: float | None = None,
+    seed: int | None = None,
+    progress: bool = True,
+) -> int:
     """Simulate the paper's scenario, replay it through both filters, write demo.mcap and demo.rrd."""
     from rich.console import Console
 

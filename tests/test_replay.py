@@ -1,0 +1,135 @@
+"""Replay: both filters on the same logged sensors, scored against truth, written out."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from toolkit import DEG
+from toolkit.config import filter_config, load_scenario
+from toolkit.flight import simulate_recording
+from toolkit.replay import (
+    ReplayOptions,
+    evaluate_filter,
+    filter_inputs_from_channels,
+    replay_recording,
+    run_filters,
+)
+from toolkit.telemetry import schema
+from toolkit.telemetry.reader import read_recording
+from toolkit.telemetry.writer import write_recording
+
+
+@pytest.fixture(scope="module")
+def short_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    p = tmp_path_factory.mktemp("rec") / "short.mcap"
+    s = load_scenario("paper", scenario={"duration_s": 1500.0, "seed": 7})
+    simulate_recording(s, p)
+    return p
+
+
+def test_summary_json_has_the_contract_keys(short_recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "s.json"
+    pq = tmp_path / "t.parquet"
+    res = replay_recording(short_recording, ReplayOptions(summary_json_path=out, parquet_path=pq))
+    s = json.loads(out.read_text())
+    assert s["truth"] is True and res.exit_code == 0
+    assert {"duration_s", "truth", "steady_state_window_s", "filters", "input"} <= set(s)
+    assert set(s["filters"]) == {"sskf", "ekf"}
+    for f in s["filters"].values():
+        for key in ("rms_error_deg", "sigma_deg", "within_1sigma", "within_3sigma"):
+            assert set(f[key]) == {"roll", "pitch", "yaw"}
+        for key in ("within_1sigma", "within_3sigma"):
+            assert all(0.0 <= v <= 1.0 for v in f[key].values())
+        assert {"nees_mean", "nis_mean", "rejected_measurements"} <= set(f)
+    assert {"messages", "lost_messages", "damaged"} <= set(s["input"])
+    assert s["input"]["lost_messages"] == 0 and s["input"]["damaged"] is False
+    df = pl.read_parquet(pq)
+    assert set(df["filter"].unique()) == {"sskf", "ekf"}
+    # the table holds what the summary was computed from
+    sk = df.filter(pl.col("filter") == "sskf")
+    assert np.array_equal(sk["err_roll_rad"].to_numpy(), res.evaluations["sskf"].err_att_rad[:, 0])
+
+
+def test_recording_without_truth_replays(short_recording: Path, tmp_path: Path) -> None:
+    data = read_recording(short_recording)
+    no_truth = {t: c for t, c in data.channels.items() if t != schema.TRUTH.topic}
+    p = tmp_path / "no_truth.mcap"
+    write_recording(p, no_truth, scenario_toml=data.scenario_toml, filter_config=data.filter_config)
+    out = tmp_path / "s.json"
+    res = replay_recording(p, ReplayOptions(summary_json_path=out, rrd_path=tmp_path / "n.rrd"))
+    s = json.loads(out.read_text())
+    assert s["truth"] is False
+    for name, f in s["filters"].items():
+        assert all(v is None for v in f["rms_error_deg"].values())
+        assert f["nees_mean"] is None
+        assert np.isfinite(f["nis_mean"])
+        assert res.evaluations[name].err_att_rad is None
+        assert np.all(np.isfinite(res.evaluations[name].sigma_att_rad))
+    assert (tmp_path / "n.rrd").stat().st_size > 0
+
+
+def test_same_inputs_for_both_filters(short_recording: Path) -> None:
+    data = read_recording(short_recording)
+    inp = filter_inputs_from_channels(data.channels)
+    gyro = data.channels[schema.GYRO.topic]
+    assert np.array_equal(inp.gyro_dtheta_B_rad, gyro.values)
+    # yaw comes from the sun sensor, roll/pitch from the horizon sensor, at the same epochs here
+    assert np.array_equal(inp.meas_euler_BL_rad[:, 2], data.channels[schema.SUN.topic].col("yaw_rad"))
+
+
+def test_replay_equals_flight(tmp_path: Path) -> None:
+    """Closing the loop with the SSKF and replaying the recording gives the logged estimate."""
+    s = load_scenario("paper", scenario={"duration_s": 600.0, "seed": 3}, estimator={"onboard": "sskf"})
+    p = tmp_path / "flight.mcap"
+    simulate_recording(s, p)
+    data = read_recording(p)
+    inp = filter_inputs_from_channels(data.channels)
+    out = run_filters(inp, data.filter_config, ("sskf",))["sskf"]
+    ob = data.channels[schema.ONBOARD.topic]
+    idx = np.searchsorted(out.t_ns, ob.t_ns)
+    have = (idx < len(out.t_ns)) & (out.t_ns[np.minimum(idx, len(out.t_ns) - 1)] == ob.t_ns)
+    assert have.sum() == len(ob) - 1  # every tick but t = 0 (no gyro sample yet) is a gyro time
+    q_log = ob.cols("q_BI_x", "q_BI_y", "q_BI_z", "q_BI_w")[have]
+    q_rep = out.q_BI[idx[have]]
+    sign = np.sign(np.sum(q_log * q_rep, axis=1))[:, None]
+    assert np.abs(q_log - sign * q_rep).max() < 1e-12
+    b_log = ob.cols("gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s")[have]
+    assert np.abs(b_log - out.bias_B_rad_s[idx[have]]).max() < 1e-12
+    # and the loop was really closed by that filter: pointing stays at the estimator's accuracy
+    truth = data.channels[schema.TRUTH.topic]
+    late = truth.t_s > 300
+    assert np.abs(truth.cols("roll_rad", "pitch_rad", "yaw_rad")[late]).max() < 0.05 * DEG
+
+
+@pytest.mark.slow
+def test_paper_scenario_meets_requirement_and_sigma() -> None:
+    """Issue: three orbits of the paper's scenario; RMS under 0.01 deg and 0.7-1.3 x reported sigma.
+
+    One run has few independent samples (the error's correlation time is hundreds
+    of seconds), so the per-run ratio is checked per seed and the 0.01 deg
+    requirement on the RMS pooled over three seeds (nine orbits); the tight
+    statistics are the Monte Carlo tests'.
+    """
+    sq = {"sskf": [], "ekf": []}
+    for seed in (1, 2, 3):
+        s = load_scenario("paper", scenario={"seed": seed})
+        assert s.scenario.duration_s >= 3 * s.orbit.period_s
+        from toolkit.sim.closed_loop import simulate
+
+        sim = simulate(s)
+        inp = filter_inputs_from_channels(sim.channels)
+        for name, o in run_filters(inp, filter_config(s), ("sskf", "ekf")).items():
+            e = evaluate_filter(o, sim.channels, inp)
+            m = e.t_ns * 1e-9 > 2000.0  # after the transient (a third of an orbit)
+            rms = np.sqrt(np.mean(e.err_att_rad[m] ** 2, axis=0))
+            sig = np.sqrt(np.mean(e.sigma_att_rad[m] ** 2, axis=0))
+            assert np.all((rms / sig > 0.7) & (rms / sig < 1.3)), (name, seed, rms / sig)
+            sq[name].append(np.mean(e.err_att_rad[m] ** 2, axis=0))
+    for name, v in sq.items():
+        pooled_deg = np.sqrt(np.mean(v, axis=0)) / DEG
+        assert np.all(pooled_deg < 0.01), (name, pooled_deg)
