@@ -36,7 +36,8 @@ F_B = 9  # 3: bias estimate (rad/s)
 F_EMA = 12  # 3: smoothed bias-corrected increment (rad per gyro period)
 F_EXTRA = 15  # 3: variance added by bridged gyro gaps since the axis's last correction (SSKF)
 F_P = 18  # 36: EKF covariance of [eps, db], row-major 6x6
-N_F = 54
+F_GAP = 54  # 1: time bridged since the last gyro sample (s)
+N_F = 55
 # int state
 I_FLAG = 0  # 0 nothing yet, 1 provisional (from init_C_LI), 2 initialised from a measurement
 I_HAS_RATE = 1  # EMA holds a rate
@@ -345,6 +346,51 @@ def provisional_init(
 
 
 @njit(cache=True)
+def bridge(fs: np.ndarray, g: float, par: np.ndarray, s9: np.ndarray, t9: np.ndarray) -> float:
+    """Rotate the estimate over ``g`` seconds without gyro data, with the smoothed rate.
+
+    Leaves the bridging DCM in ``s9``; returns the variance this adds to each
+    attitude axis: the rate error is common to the whole gap, so after a total
+    bridged time G the variance is ``Var(rate) G^2`` (increments of it here).
+    """
+    f = g / par[P_TG]
+    rotvec_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
+    left_mul_inplace(s9, fs[F_C : F_C + 9], t9)
+    g0 = fs[F_GAP]
+    fs[F_GAP] = g0 + g
+    return par[P_BRIDGE] * ((g0 + g) * (g0 + g) - g0 * g0)
+
+
+@njit(cache=True)
+def bridge_to_measurement(
+    fs: np.ndarray,
+    ist: np.ndarray,
+    tm: int,
+    par: np.ndarray,
+    ipar: np.ndarray,
+    s9: np.ndarray,
+    t9: np.ndarray,
+) -> tuple[float, float]:
+    """A measurement inside a gyro gap: bridge whole gyro periods up to within one period of ``tm``.
+
+    Stopping a period short keeps the next increment (which covers the period
+    before its own time stamp) from overlapping the bridged time. Returns
+    (bridged seconds, added variance), (0, 0) when no gap is open.
+    """
+    tg_ns = ipar[Q_TG_NS]
+    dt = tm - ist[I_T_STATE]
+    if dt <= tg_ns:
+        return 0.0, 0.0
+    nb = (dt + tg_ns - 1) // tg_ns - 1
+    if nb < 1:
+        return 0.0, 0.0
+    g = nb * tg_ns * 1e-9
+    dvar = bridge(fs, g, par, s9, t9)
+    ist[I_T_STATE] += nb * tg_ns
+    return g, dvar
+
+
+@njit(cache=True)
 def propagate_attitude(
     fs: np.ndarray,
     ist: np.ndarray,
@@ -357,8 +403,12 @@ def propagate_attitude(
     s9: np.ndarray,
     t9: np.ndarray,
     th: np.ndarray,
-) -> float:
-    """Eqs. 6-9 over one gyro increment; bridge a gap first. Writes theta_hat to ``th``; returns the gap (s, 0 if none)."""
+    cg: np.ndarray,
+) -> tuple[float, float]:
+    """Eqs. 6-9 over one gyro increment, bridging a gap first (its DCM left in ``cg``).
+
+    Writes theta_hat to ``th``; returns (bridged seconds, added variance), (0, 0) without a gap.
+    """
     tg = par[P_TG]
     tg_ns = ipar[Q_TG_NS]
     # theta_hat = phi - T b_hat (eq. 6)
@@ -366,13 +416,13 @@ def propagate_attitude(
     th[1] = d1 - tg * fs[F_B + 1]
     th[2] = d2 - tg * fs[F_B + 2]
     gap = 0.0
+    dvar = 0.0
     dt_ns = tk - ist[I_T_STATE]
     if 2 * dt_ns > 3 * tg_ns:
         # missing increments: rotate with the smoothed rate over the uncovered time
         gap = (dt_ns - tg_ns) * 1e-9
-        f = gap / tg
-        rotvec_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
-        left_mul_inplace(s9, fs[F_C : F_C + 9], t9)
+        dvar = bridge(fs, gap, par, cg, t9)
+    fs[F_GAP] = 0.0
     inc_dcm(th[0], th[1], th[2], s9)
     left_mul_inplace(s9, fs[F_C : F_C + 9], t9)
     if ist[I_HAS_RATE] == 1:
@@ -385,7 +435,7 @@ def propagate_attitude(
         ist[I_HAS_RATE] = 1
     ist[I_T_STATE] = tk
     ist[I_T_GYRO] = tk
-    return gap
+    return gap, dvar
 
 
 @njit(cache=True)
@@ -558,7 +608,12 @@ def sskf_meas(
                 fs, ist, tm, e0, e1, e2, cli[m], par, sc[0:9], sc[9:18], sc[18:27]
             )
             ist[I_NEXT_DUE] = tm + ipar[Q_TUP_NS]
-    elif epoch_due(ist, tm) and nvalid > 0:
+    else:
+        g, dvar = bridge_to_measurement(fs, ist, tm, par, ipar, sc[0:9], sc[9:18])
+        if g > 0.0:
+            for i in range(3):
+                fs[F_EXTRA + i] += dvar
+    if ist[I_FLAG] == 2 and ist[I_T_INIT] != tm and epoch_due(ist, tm) and nvalid > 0:
         residual(fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36])
         nis = 0.0
         d = sc[39:42]
@@ -624,7 +679,6 @@ def sskf_kernel(
     tg = par[P_TG]
     sv2 = par[P_SV] * par[P_SV]
     su2 = par[P_SU] * par[P_SU]
-    bridge = par[P_BRIDGE]
     m = 0
     for k in range(n):
         tk = gyro_t[k]
@@ -649,12 +703,23 @@ def sskf_kernel(
             m += 1
         if ist[I_FLAG] == 0:
             provisional_init(fs, ist, init_cli, tk, ipar[Q_TG_NS])
-        gap = propagate_attitude(
-            fs, ist, tk, dth[k, 0], dth[k, 1], dth[k, 2], par, ipar, sc[0:9], sc[9:18], th
+        gap, dvar = propagate_attitude(
+            fs,
+            ist,
+            tk,
+            dth[k, 0],
+            dth[k, 1],
+            dth[k, 2],
+            par,
+            ipar,
+            sc[0:9],
+            sc[9:18],
+            th,
+            sc[18:27],
         )
         if gap > 0.0:
             for i in range(3):
-                fs[F_EXTRA + i] += bridge * gap * gap
+                fs[F_EXTRA + i] += dvar
         while m < nm and meas_t[m] == tk:
             sskf_meas(
                 m,
@@ -772,6 +837,18 @@ def ekf_propagate_cov(
 
 
 @njit(cache=True)
+def ekf_gap_cov(
+    p: np.ndarray, cg: np.ndarray, g: float, dvar: float, par: np.ndarray, w: np.ndarray
+) -> None:
+    """Covariance over ``g`` bridged seconds (DCM ``cg``): the gyro noise model over g plus the bridging error."""
+    sv2 = par[P_SV] * par[P_SV]
+    su2 = par[P_SU] * par[P_SU]
+    ekf_propagate_cov(
+        p, cg, g, sv2 * g + su2 * g * g * g / 3.0 + dvar, 0.5 * su2 * g * g, su2 * g, w
+    )
+
+
+@njit(cache=True)
 def ekf_scalar_update(
     p: np.ndarray, xh: np.ndarray, i: int, r: float, rvar: float, gate: float, w: np.ndarray
 ) -> tuple[bool, float, float]:
@@ -847,7 +924,11 @@ def ekf_meas(
             )
             ist[I_NEXT_DUE] = tm + ipar[Q_TUP_NS]
             ekf_reset_cov(fs, par)
-    elif epoch_due(ist, tm) and nvalid > 0:
+    else:
+        g, dvar = bridge_to_measurement(fs, ist, tm, par, ipar, sc[0:9], sc[9:18])
+        if g > 0.0:
+            ekf_gap_cov(p, sc[0:9], g, dvar, par, sc[46:64])
+    if ist[I_FLAG] == 2 and ist[I_T_INIT] != tm and epoch_due(ist, tm) and nvalid > 0:
         residual(fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36])
         xh = sc[40:46]
         for j in range(6):
@@ -918,8 +999,6 @@ def ekf_kernel(
     sc = np.zeros(128)
     th = np.zeros(3)
     tg = par[P_TG]
-    sv2 = par[P_SV] * par[P_SV]
-    su2 = par[P_SU] * par[P_SU]
     se2 = par[P_SE] * par[P_SE]
     p = fs[F_P : F_P + 36]
     m = 0
@@ -948,25 +1027,22 @@ def ekf_kernel(
         if ist[I_FLAG] == 0:
             provisional_init(fs, ist, init_cli, tk, ipar[Q_TG_NS])
             ekf_reset_cov(fs, par)
-        ema0 = fs[F_EMA]
-        ema1 = fs[F_EMA + 1]
-        ema2 = fs[F_EMA + 2]
-        gap = propagate_attitude(
-            fs, ist, tk, dth[k, 0], dth[k, 1], dth[k, 2], par, ipar, sc[0:9], sc[9:18], th
+        gap, dvar = propagate_attitude(
+            fs,
+            ist,
+            tk,
+            dth[k, 0],
+            dth[k, 1],
+            dth[k, 2],
+            par,
+            ipar,
+            sc[0:9],
+            sc[9:18],
+            th,
+            sc[36:45],
         )
         if gap > 0.0:
-            # covariance over the bridged time, plus the error of the rate used to bridge it
-            f = gap / tg
-            rotvec_dcm(ema0 * f, ema1 * f, ema2 * f, sc[0:9])
-            ekf_propagate_cov(
-                p,
-                sc[0:9],
-                gap,
-                sv2 * gap + su2 * gap * gap * gap / 3.0 + par[P_BRIDGE] * gap * gap,
-                0.5 * su2 * gap * gap,
-                su2 * gap,
-                sc[18:36],
-            )
+            ekf_gap_cov(p, sc[36:45], gap, dvar, par, sc[18:36])
         inc_dcm(th[0], th[1], th[2], sc[0:9])
         ekf_propagate_cov(p, sc[0:9], tg, par[P_QA], par[P_QAB], par[P_QB], sc[18:36])
         while m < nm and meas_t[m] == tk:
