@@ -31,6 +31,9 @@ AXES: tuple[str, str, str] = ("roll", "pitch", "yaw")
 TIMELINE = "sim_time"
 #: name of the first tab (the browser test looks for it)
 ERRORS_TAB = "Errors vs 1σ"
+#: legend corner of the zoomed error views: over the (clipped) initial transient, not
+#: over the steady state the view is zoomed to
+STEADY_LEGEND = "LeftTop"
 
 
 def whole_recording() -> rrb.VisibleTimeRange:
@@ -45,8 +48,9 @@ def series_view(
     origin: str,
     contents: str | list[str] = "$origin/**",
     y_range: tuple[float, float] | None = None,
+    legend: str = "RightTop",
 ) -> rrb.TimeSeriesView:
-    """A time-series view over the whole recording with the legend in the top-right corner."""
+    """A time-series view over the whole recording (legend in the ``legend`` corner)."""
     return rrb.TimeSeriesView(
         name=name,
         origin=origin,
@@ -58,7 +62,7 @@ def series_view(
                 start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
             )
         ),
-        plot_legend=rrb.PlotLegend(corner="RightTop", visible=True),
+        plot_legend=rrb.PlotLegend(corner=legend, visible=True),
     )
 
 
@@ -126,6 +130,7 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
                     *each(f"- /att_error/{axis}/{{f}}/analytic_sigma_prior_deg"),
                 ],
                 steady_state_range(products, j),
+                legend=STEADY_LEGEND,
             )
             for j, axis in enumerate(AXES)
         ],
@@ -138,6 +143,7 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
                 f"/bias_error/{axis}",
                 ["$origin/**", *each(f"- /bias_error/{axis}/{{f}}/sigma_deg_per_h")],
                 steady_state_range(products, j, bias=True),
+                legend=STEADY_LEGEND,
             )
             for j, axis in enumerate(AXES)
         ],

@@ -182,6 +182,16 @@ class ReplayProducts:
         return any(f.has_truth for f in self.filters)
 
 
+def _ar1(rng: np.random.Generator, shape: tuple[int, int], tau_samples: float) -> np.ndarray:
+    """Unit-variance stationary AR(1) noise along axis 0 (correlation time tau_samples)."""
+    from scipy.signal import lfilter
+
+    a = float(np.exp(-1.0 / tau_samples))
+    w = rng.standard_normal(shape)
+    w[0] /= np.sqrt(1.0 - a * a)  # start in the stationary distribution
+    return lfilter([np.sqrt(1.0 - a * a)], [1.0, -a], w, axis=0)
+
+
 def example_products(
     rng: np.random.Generator,
     *,
@@ -197,7 +207,8 @@ def example_products(
     For tests of the writer and the viewer, and for trying the viewer without a
     recording. Not a simulation: the 1 sigma decays from 0.5 deg to a
     steady-state sawtooth (growing between corrections every ``t_update_s``),
-    the errors are Gaussian with that sigma, NEES/NIS are chi-square samples.
+    the errors are Gaussian with that sigma and a 20 s correlation time (like
+    a filter's error, not white noise), NEES/NIS are chi-square samples.
     Yaw has no measurement during a synthetic eclipse (middle fifth of the run).
     """
     from toolkit import DEG, NS_PER_S
@@ -218,8 +229,8 @@ def example_products(
         decay = np.exp(-t_s / 60.0)[:, None]
         sigma = post + growth + 0.5 * DEG * decay
         sigma_b = (1e-3 * DEG / 3600.0) * (1.0 + 20.0 * decay) * np.ones((1, 3))
-        err = rng.standard_normal((n, 3)) * sigma if truth else None
-        err_b = rng.standard_normal((n, 3)) * sigma_b if truth else None
+        err = _ar1(rng, (n, 3), 20.0 * gyro_hz) * sigma if truth else None
+        err_b = _ar1(rng, (n, 3), 200.0 * gyro_hz) * sigma_b if truth else None
         est = 0.01 * DEG * np.sin(t_s / 100.0)[:, None] * np.ones((1, 3))
         innov_sigma = np.full((m, 3), 0.02 * DEG)
         innov = rng.standard_normal((m, 3)) * innov_sigma
