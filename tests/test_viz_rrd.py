@@ -37,7 +37,9 @@ def read_rrd(path: Path) -> dict[str, dict]:
     for chunk in rr.chunk.RrdReader(path).stream():
         rb = chunk.to_record_batch()
         ent = out.setdefault(chunk.entity_path, {"static": {}, "rows": []})
-        data = [n for n in rb.schema.names if not n.startswith("rerun.controls") and n != "sim_time"]
+        data = [
+            n for n in rb.schema.names if not n.startswith("rerun.controls") and n != "sim_time"
+        ]
         if chunk.is_static:
             for n in data:
                 ent["static"][n] = rb.column(n).to_pylist()[-1]
@@ -205,7 +207,9 @@ def test_blueprint_first_tab_and_whole_range(rrd):
     assert tabs["ContainerBlueprint:container_kind"] == [1]  # Tabs
     first = "/" + tabs["ContainerBlueprint:contents"][0].lstrip("/")
     assert ents[first]["ContainerBlueprint:display_name"] == [ERRORS_TAB]
-    views = [p for p, e in ents.items() if e.get("ViewBlueprint:class_identifier") == ["TimeSeries"]]
+    views = [
+        p for p, e in ents.items() if e.get("ViewBlueprint:class_identifier") == ["TimeSeries"]
+    ]
     assert len(views) >= 15
     for v in views:
         [rng] = ents[f"{v}/VisibleTimeRanges"]["VisibleTimeRanges:ranges"]
@@ -304,7 +308,9 @@ def test_change_points_reconstruct_a_step_signal():
 
 def test_long_replay_is_decimated_with_envelopes_intact(tmp_path):
     # 2.5 h at 10 Hz: 90,001 gyro steps > DECIMATE_ABOVE_ROWS
-    p = example_products(np.random.default_rng(5), duration_s=9000.0, filters=("sskf",), meas_hz=0.2)
+    p = example_products(
+        np.random.default_rng(5), duration_s=9000.0, filters=("sskf",), meas_hz=0.2
+    )
     f = p.filters[0]
     assert len(f.t_ns) > DECIMATE_ABOVE_ROWS
     path = tmp_path / "long.rrd"
