@@ -16,6 +16,7 @@ First-call compilation is excluded (a warm-up run fills numba's cache).
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -40,13 +41,18 @@ class Delegating:
         return self._ideal.step(**kw)
 
 
-def _best(fn, repeat: int) -> float:
+def _best(fn, repeat: int, clock=time.perf_counter) -> float:
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
+
+
+def _cpu(fn, repeat: int) -> float:
+    """Process CPU time: what the run costs when the 2 cores are shared with other work."""
+    return _best(fn, repeat, time.process_time)
 
 
 def _numpy_rk4(x, h, J, Jinv, n_steps):
@@ -80,17 +86,25 @@ def main() -> None:
     simulate(load_scenario("paper", scenario={"duration_s": 10.0}), onboard=Delegating())
 
     steps_orbit = int(5700.0 * orbit.rates.dynamics_hz)
-    t_orbit = _best(lambda: simulate(orbit), 3)
-    print(
-        f"one orbit, ideal      : {t_orbit:6.3f} s  target 2 s -> {t_orbit / 2.0:5.2f} of it; "
-        f"aim 0.6 s -> {t_orbit / 0.6:5.2f}; {steps_orbit / t_orbit / 1e6:5.2f} M RK4 steps/s; "
-        f"{60.0 / t_orbit:5.0f} orbits/min/core"
-    )
-    t_py = _best(lambda: simulate(orbit, onboard=Delegating()), 2)
     n_ticks = int(5700.0 * orbit.rates.control_hz) + 1
     print(
-        f"one orbit, Python path: {t_py:6.3f} s  ({(t_py - t_orbit) / n_ticks * 1e6:5.1f} us per "
-        f"control tick of protocol overhead; {t_py / t_orbit:4.2f}x the kernel path)"
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall time suffers "
+        "when others share them; CPU time is the process's own cost)"
+    )
+    t_orbit = _best(lambda: simulate(orbit), 3)
+    c_orbit = _cpu(lambda: simulate(orbit), 3)
+    print(
+        f"one orbit, ideal      : {t_orbit:6.3f} s wall, {c_orbit:6.3f} s CPU; "
+        f"target 2 s -> wall {t_orbit / 2.0:5.2f} of it; aim 0.6 s -> wall {t_orbit / 0.6:5.2f}, "
+        f"CPU {c_orbit / 0.6:5.2f}; {steps_orbit / c_orbit / 1e6:5.2f} M RK4 steps per CPU s; "
+        f"{60.0 / c_orbit:5.0f} orbits per CPU minute"
+    )
+    t_py = _best(lambda: simulate(orbit, onboard=Delegating()), 2)
+    c_py = _cpu(lambda: simulate(orbit, onboard=Delegating()), 2)
+    print(
+        f"one orbit, Python path: {t_py:6.3f} s wall, {c_py:6.3f} s CPU "
+        f"({(c_py - c_orbit) / n_ticks * 1e6:5.1f} us CPU per control tick of protocol overhead; "
+        f"{c_py / c_orbit:4.2f}x the kernel path)"
     )
 
     J = np.asarray(orbit.spacecraft.inertia_kg_m2, dtype=float)
@@ -98,20 +112,23 @@ def main() -> None:
     x0[3] = 1.0
     x0[4:7] = [1e-3, -2e-3, 5e-4]
     n_np = 2000
-    t_np = _best(lambda: _numpy_rk4(x0.copy(), 0.01, J, np.linalg.inv(J), n_np), 2) / n_np
-    n_c = 200_000
-    t_c = _best(lambda: propagate(x0[0:4], x0[4:7], J, h_s=0.01, n_steps=n_c), 3) / n_c
+    t_np = _cpu(lambda: _numpy_rk4(x0.copy(), 0.01, J, np.linalg.inv(J), n_np), 2) / n_np
+    n_c = 500_000
+    t_c = _cpu(lambda: propagate(x0[0:4], x0[4:7], J, h_s=0.01, n_steps=n_c), 3) / n_c
     print(
-        f"RK4 step              : compiled {t_c * 1e9:6.0f} ns, numpy baseline {t_np * 1e6:6.1f} us "
+        f"RK4 step (CPU)        : compiled {t_c * 1e9:6.0f} ns, numpy baseline {t_np * 1e6:6.1f} us "
         f"-> {t_np / t_c:6.0f}x"
     )
 
     if not args.no_day:
         day = load_scenario("paper", scenario={"duration_s": 86400.0})
-        t_day = _best(lambda: simulate(day), 1)
+        t0, c0 = time.perf_counter(), time.process_time()
+        simulate(day)
+        t_day, c_day = time.perf_counter() - t0, time.process_time() - c0
         print(
-            f"one day, ideal        : {t_day:6.2f} s  target 30 s -> {t_day / 30.0:5.2f} of it; "
-            f"{86400.0 * day.rates.dynamics_hz / t_day / 1e6:5.2f} M RK4 steps/s"
+            f"one day, ideal        : {t_day:6.2f} s wall, {c_day:6.2f} s CPU; target 30 s -> "
+            f"wall {t_day / 30.0:5.2f} of it; "
+            f"{86400.0 * day.rates.dynamics_hz / c_day / 1e6:5.2f} M RK4 steps per CPU s"
         )
 
 

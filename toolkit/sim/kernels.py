@@ -84,6 +84,18 @@ TR_SIZE = 17
 
 
 @njit(cache=True)
+def orbit_position(t_s: float, orb: np.ndarray) -> tuple[float, float, float]:
+    """ECI position (m) at ``t_s`` as a tuple (no allocation: used inside RK4 stages)."""
+    raan = orb[ORB_RAAN0] + orb[ORB_RAAN_RATE] * t_s
+    u = orb[ORB_U0] + orb[ORB_N] * t_s
+    cw, sw = math.cos(raan), math.sin(raan)
+    ci, si = math.cos(orb[ORB_INC]), math.sin(orb[ORB_INC])
+    cu, su = math.cos(u), math.sin(u)
+    a = orb[ORB_A]
+    return (a * (cu * cw - su * ci * sw), a * (cu * sw + su * ci * cw), a * su * si)
+
+
+@njit(cache=True)
 def orbit_rv(t_s: float, orb: np.ndarray, r_I: np.ndarray, v_I: np.ndarray) -> None:
     """ECI position (m) and velocity (m/s) at ``t_s`` of a circular orbit, written in place.
 
@@ -97,8 +109,7 @@ def orbit_rv(t_s: float, orb: np.ndarray, r_I: np.ndarray, v_I: np.ndarray) -> N
     a = orb[ORB_A]
     n = orb[ORB_N]
     inc = orb[ORB_INC]
-    raan_rate = orb[ORB_RAAN_RATE]
-    raan = orb[ORB_RAAN0] + raan_rate * t_s
+    raan = orb[ORB_RAAN0] + orb[ORB_RAAN_RATE] * t_s
     u = orb[ORB_U0] + n * t_s
     cw, sw = math.cos(raan), math.sin(raan)
     ci, si = math.cos(inc), math.sin(inc)
@@ -185,17 +196,25 @@ def wrap_pi(a: float) -> float:
 
 
 @njit(cache=True)
-def gravity_gradient_torque(
-    q: np.ndarray, r_I: np.ndarray, J: np.ndarray, mu: float, out: np.ndarray
-) -> None:
-    """Gravity-gradient torque (N m, body): ``3 mu / |r|^5 r_B x (J r_B)``, in place.
+def gg_torque_scalar(
+    qx: float,
+    qy: float,
+    qz: float,
+    qw: float,
+    r0: float,
+    r1: float,
+    r2: float,
+    J: np.ndarray,
+    mu: float,
+) -> tuple[float, float, float]:
+    """Gravity-gradient torque (N m, body) ``3 mu / |r|^5 r_B x (J r_B)`` as a tuple.
 
-    ``q`` unit ``q_BI``; ``r_B = C_BI r_I`` with ``C_BI`` of :func:`quat_to_dcm`
-    written out (no allocation: this runs four times per RK4 step).
+    ``q_BI`` need not be unit (normalized here); ``r_B = C_BI r_I`` with ``C_BI``
+    of :func:`quat_to_dcm` written out (no allocation: runs in every RK4 stage).
     """
-    x, y, z, w = q[0], q[1], q[2], q[3]
+    nq = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    x, y, z, w = qx / nq, qy / nq, qz / nq, qw / nq
     d = w * w - x * x - y * y - z * z
-    r0, r1, r2 = r_I[0], r_I[1], r_I[2]
     rb0 = (d + 2.0 * x * x) * r0 + 2.0 * (x * y + w * z) * r1 + 2.0 * (x * z - w * y) * r2
     rb1 = 2.0 * (x * y - w * z) * r0 + (d + 2.0 * y * y) * r1 + 2.0 * (y * z + w * x) * r2
     rb2 = 2.0 * (x * z + w * y) * r0 + 2.0 * (y * z - w * x) * r1 + (d + 2.0 * z * z) * r2
@@ -204,27 +223,40 @@ def gravity_gradient_torque(
     jr2 = J[2, 0] * rb0 + J[2, 1] * rb1 + J[2, 2] * rb2
     rn2 = rb0 * rb0 + rb1 * rb1 + rb2 * rb2
     k = 3.0 * mu / (rn2 * rn2 * math.sqrt(rn2))
-    out[0] = k * (rb1 * jr2 - rb2 * jr1)
-    out[1] = k * (rb2 * jr0 - rb0 * jr2)
-    out[2] = k * (rb0 * jr1 - rb1 * jr0)
+    return (k * (rb1 * jr2 - rb2 * jr1), k * (rb2 * jr0 - rb0 * jr2), k * (rb0 * jr1 - rb1 * jr0))
 
 
 @njit(cache=True)
+def gravity_gradient_torque(
+    q: np.ndarray, r_I: np.ndarray, J: np.ndarray, mu: float, out: np.ndarray
+) -> None:
+    """Gravity-gradient torque (N m, body) at ``q_BI`` and ECI position ``r_I``, in place."""
+    t = gg_torque_scalar(q[0], q[1], q[2], q[3], r_I[0], r_I[1], r_I[2], J, mu)
+    out[0], out[1], out[2] = t[0], t[1], t[2]
+
+
+@njit(cache=True, inline="always")
 def state_derivative(
     x: np.ndarray,
-    g_total: np.ndarray,
-    g_con: np.ndarray,
+    g0: float,
+    g1: float,
+    g2: float,
+    c0: float,
+    c1: float,
+    c2: float,
     J: np.ndarray,
     Jinv: np.ndarray,
     dx: np.ndarray,
 ) -> None:
     """Time derivative of the state ``x`` (13,), in place.
 
-    ``J w_dot = -w x (J w + h_w) + g_total`` with ``g_total = g_con + g_dist``,
-    ``h_w_dot = -g_con`` (wheels absorb the control torque), quaternion
-    kinematics ``dq/dt = 1/2 [[-[w x], w], [-w^T, 0]] q`` (the passive,
-    scalar-last form that gives ``dC_BI/dt = -[w x] C_BI``), and
-    ``theta_dot = omega_BI_B`` (the gyro's true angle, eq. 2).
+    ``J w_dot = -w x (J w + h_w) + g_total`` with ``g_total = (g0, g1, g2) =
+    g_con + g_dist``, ``h_w_dot = -g_con`` with ``g_con = (c0, c1, c2)`` (the
+    wheels absorb the control torque), quaternion kinematics
+    ``dq/dt = 1/2 [[-[w x], w], [-w^T, 0]] q`` (the passive, scalar-last form
+    that gives ``dC_BI/dt = -[w x] C_BI``), and ``theta_dot = omega_BI_B`` (the
+    gyro's true angle, eq. 2). Scalars in, no views: this runs 400 times per
+    simulated second.
     """
     qx, qy, qz, qw = x[0], x[1], x[2], x[3]
     w0, w1, w2 = x[4], x[5], x[6]
@@ -235,47 +267,35 @@ def state_derivative(
     H0 = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2 + x[7]
     H1 = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2 + x[8]
     H2 = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2 + x[9]
-    m0 = -(w1 * H2 - w2 * H1) + g_total[0]
-    m1 = -(w2 * H0 - w0 * H2) + g_total[1]
-    m2 = -(w0 * H1 - w1 * H0) + g_total[2]
+    m0 = -(w1 * H2 - w2 * H1) + g0
+    m1 = -(w2 * H0 - w0 * H2) + g1
+    m2 = -(w0 * H1 - w1 * H0) + g2
     dx[4] = Jinv[0, 0] * m0 + Jinv[0, 1] * m1 + Jinv[0, 2] * m2
     dx[5] = Jinv[1, 0] * m0 + Jinv[1, 1] * m1 + Jinv[1, 2] * m2
     dx[6] = Jinv[2, 0] * m0 + Jinv[2, 1] * m1 + Jinv[2, 2] * m2
-    dx[7] = -g_con[0]
-    dx[8] = -g_con[1]
-    dx[9] = -g_con[2]
+    dx[7] = -c0
+    dx[8] = -c1
+    dx[9] = -c2
     dx[10] = w0
     dx[11] = w1
     dx[12] = w2
 
 
-@njit(cache=True)
-def _deriv_at(
+@njit(cache=True, inline="always")
+def _deriv_gg(
     x: np.ndarray,
     t_s: float,
     g_con: np.ndarray,
     J: np.ndarray,
     Jinv: np.ndarray,
-    gg: bool,
     orb: np.ndarray,
-    scratch: np.ndarray,
     dx: np.ndarray,
 ) -> None:
-    # scratch[0:3] total torque, [3:6] r_I, [6:9] v_I, [9:13] unit q, [13:16] g_gg
-    g = scratch[0:3]
-    g[0], g[1], g[2] = g_con[0], g_con[1], g_con[2]
-    if gg:
-        orbit_rv(t_s, orb, scratch[3:6], scratch[6:9])
-        qn = scratch[9:13]
-        nq = math.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2 + x[3] ** 2)
-        for i in range(4):
-            qn[i] = x[i] / nq
-        tg = scratch[13:16]
-        gravity_gradient_torque(qn, scratch[3:6], J, orb[ORB_MU], tg)
-        g[0] += tg[0]
-        g[1] += tg[1]
-        g[2] += tg[2]
-    state_derivative(x, g, g_con, J, Jinv, dx)
+    """:func:`state_derivative` with the gravity-gradient torque at time ``t_s`` added."""
+    r = orbit_position(t_s, orb)
+    tg = gg_torque_scalar(x[0], x[1], x[2], x[3], r[0], r[1], r[2], J, orb[ORB_MU])
+    c0, c1, c2 = g_con[0], g_con[1], g_con[2]
+    state_derivative(x, c0 + tg[0], c1 + tg[1], c2 + tg[2], c0, c1, c2, J, Jinv, dx)
 
 
 @njit(cache=True)
@@ -286,34 +306,66 @@ def rk4_step(
     g_con: np.ndarray,
     J: np.ndarray,
     Jinv: np.ndarray,
-    gg: bool,
-    orb: np.ndarray,
-    work: np.ndarray,
+    k1: np.ndarray,
+    k2: np.ndarray,
+    k3: np.ndarray,
+    k4: np.ndarray,
+    xt: np.ndarray,
 ) -> None:
-    """One classical RK4 step of length ``h`` (s) from ``t_s``, torque held; renormalizes q.
+    """One classical RK4 step of length ``h`` (s), control torque held, no disturbance.
 
-    ``work`` (6, NX) scratch (rows: k1..k4, trial state, torque/orbit scratch),
-    passed in because this runs 100 times per simulated second.
+    ``k1..k4, xt`` (NX,) scratch owned by the caller (this runs 100 times per
+    simulated second; allocating or slicing here costs more than the arithmetic).
+    Renormalizes q: RK4 does not preserve |q| = 1 (the drift is O(h^5) per step).
+    A separate compiled twin (:func:`rk4_step_gg`) carries the gravity gradient:
+    a runtime switch inside the stages made this step 3.5x slower even when off.
     """
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    xt = work[4]
-    sc = work[5]
-    _deriv_at(x, t_s, g_con, J, Jinv, gg, orb, sc, k1)
+    c0, c1, c2 = g_con[0], g_con[1], g_con[2]
+    state_derivative(x, c0, c1, c2, c0, c1, c2, J, Jinv, k1)
     for i in range(NX):
         xt[i] = x[i] + 0.5 * h * k1[i]
-    _deriv_at(xt, t_s + 0.5 * h, g_con, J, Jinv, gg, orb, sc, k2)
+    state_derivative(xt, c0, c1, c2, c0, c1, c2, J, Jinv, k2)
     for i in range(NX):
         xt[i] = x[i] + 0.5 * h * k2[i]
-    _deriv_at(xt, t_s + 0.5 * h, g_con, J, Jinv, gg, orb, sc, k3)
+    state_derivative(xt, c0, c1, c2, c0, c1, c2, J, Jinv, k3)
     for i in range(NX):
         xt[i] = x[i] + h * k3[i]
-    _deriv_at(xt, t_s + h, g_con, J, Jinv, gg, orb, sc, k4)
+    state_derivative(xt, c0, c1, c2, c0, c1, c2, J, Jinv, k4)
     for i in range(NX):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    # RK4 does not preserve |q| = 1; the drift is O(h^5) per step, removed every step
+    nq = math.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2 + x[3] ** 2)
+    for i in range(4):
+        x[i] /= nq
+
+
+@njit(cache=True)
+def rk4_step_gg(
+    x: np.ndarray,
+    t_s: float,
+    h: float,
+    g_con: np.ndarray,
+    J: np.ndarray,
+    Jinv: np.ndarray,
+    orb: np.ndarray,
+    k1: np.ndarray,
+    k2: np.ndarray,
+    k3: np.ndarray,
+    k4: np.ndarray,
+    xt: np.ndarray,
+) -> None:
+    """:func:`rk4_step` with the gravity-gradient torque (orbit ``orb``) in every stage."""
+    _deriv_gg(x, t_s, g_con, J, Jinv, orb, k1)
+    for i in range(NX):
+        xt[i] = x[i] + 0.5 * h * k1[i]
+    _deriv_gg(xt, t_s + 0.5 * h, g_con, J, Jinv, orb, k2)
+    for i in range(NX):
+        xt[i] = x[i] + 0.5 * h * k2[i]
+    _deriv_gg(xt, t_s + 0.5 * h, g_con, J, Jinv, orb, k3)
+    for i in range(NX):
+        xt[i] = x[i] + h * k3[i]
+    _deriv_gg(xt, t_s + h, g_con, J, Jinv, orb, k4)
+    for i in range(NX):
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     nq = math.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2 + x[3] ** 2)
     for i in range(4):
         x[i] /= nq
@@ -333,10 +385,13 @@ def propagate(
     """``n_steps`` RK4 steps from ``x0`` under a constant torque; ``out`` (n_steps+1, 13)."""
     Jinv = np.linalg.inv(J)
     x = x0.copy()
-    work = np.empty((6, NX))
+    k1, k2, k3, k4, xt = np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX)
     out[0] = x
     for m in range(n_steps):
-        rk4_step(x, m * h, h, g_con, J, Jinv, gg, orb, work)
+        if gg:
+            rk4_step_gg(x, m * h, h, g_con, J, Jinv, orb, k1, k2, k3, k4, xt)
+        else:
+            rk4_step(x, m * h, h, g_con, J, Jinv, k1, k2, k3, k4, xt)
         out[m + 1] = x
 
 
@@ -558,7 +613,7 @@ def run_ticks(
     A = pf[PF_A : PF_A + 9].copy().reshape(3, 3)
     orb = pf[PF_ORBIT : PF_ORBIT + ORB_SIZE].copy()
     tq = np.empty(3)
-    work = np.empty((6, NX))
+    k1, k2, k3, k4, xt = np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX)
     for j in range(j0, j1):
         if ideal:
             for c in range(OB_SIZE):
@@ -574,7 +629,10 @@ def run_ticks(
         m0 = j * rc
         for s in range(rc):
             m = m0 + s
-            rk4_step(x, m * h, h, tq, J, Jinv, gg, orb, work)
+            if gg:
+                rk4_step_gg(x, m * h, h, tq, J, Jinv, orb, k1, k2, k3, k4, xt)
+            else:
+                rk4_step(x, m * h, h, tq, J, Jinv, k1, k2, k3, k4, xt)
             m1 = m + 1
             if m1 % rg == 0:
                 k = m1 // rg - 1
