@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +17,7 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from toolkit import DEG, NS_PER_S, __version__
+from toolkit import DEG, NS_PER_S, __version__, atomic
 from toolkit import rotations as rot
 from toolkit.config import FilterConfig, filter_config, scenario_from_toml
 from toolkit.errors import EXIT_DAMAGED, EXIT_OK, ConfigError, InputError
@@ -555,29 +553,13 @@ def _table(name: str, e: FilterEvaluation, o: FilterOutput, inputs: FilterInputs
     return df
 
 
-def _atomic_bytes_writer(path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
-
-
 def _atomic_parquet(df: pl.DataFrame, path: Path) -> None:
-    tmp = _atomic_bytes_writer(path)
-    try:
+    with atomic.atomic_path(path) as tmp:
         df.write_parquet(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _atomic_text(text: str, path: Path) -> None:
-    tmp = _atomic_bytes_writer(path)
-    try:
-        tmp.write_text(text + "\n")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    atomic.write_text(path, text + "\n")
 
 
 # --- products for the Rerun recording ---------------------------------------------------------

@@ -20,8 +20,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -29,7 +27,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from toolkit import DEG
+from toolkit import DEG, atomic
 from toolkit.config import FilterConfig, Scenario, filter_config
 from toolkit.errors import ConfigError
 
@@ -192,16 +190,7 @@ def _mc_points(scenario: Scenario, t_up: np.ndarray, runs: int, progress: bool) 
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic.write_text(Path(path), text)
 
 
 def records(df: pl.DataFrame) -> list[dict[str, Any]]:

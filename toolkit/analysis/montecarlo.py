@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
+from toolkit import atomic
 from toolkit.analysis.consistency import steady_state_window
 from toolkit.analysis.metrics import AXES, filter_summary, transient_times
 from toolkit.config import Scenario
@@ -404,13 +404,8 @@ def _atomic_parquet(df: pl.DataFrame, path: Path) -> None:
         raise ToolkitError(
             f"{path}: directory {path.parent} does not exist; create it or choose another -o"
         )
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic.atomic_path(path) as tmp:
         df.write_parquet(tmp)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 def ensemble_path(output: Path) -> Path:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import os
 import struct
-import tempfile
 import tomllib
 import zlib
 from collections.abc import Mapping, Sequence
@@ -41,6 +40,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from toolkit import __version__
+from toolkit.atomic import atomic_path
 from toolkit.config import FilterConfig
 from toolkit.errors import InputError
 from toolkit.telemetry import schema as S
@@ -327,19 +327,8 @@ def write_recording(
     blob, summary = _build(
         chans, scenario_toml, filter_config, user, events, pose_t_ns, pose_q_BL, chunk_size
     )
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(blob)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:  # includes KeyboardInterrupt: never leave the temporary behind
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(blob)
     _fsync_dir(path.parent)
     return WriteSummary(path=path, bytes=len(blob), **summary)
 
