@@ -231,3 +231,25 @@ def test_unusable_files_raise_input_error(tmp_path, content, match):
     assert str(p) in str(ei.value) and "\n" not in str(ei.value)
     with pytest.raises(InputError, match="not a file"):
         read_recording(tmp_path)
+
+
+def test_sensor_noise_check_removes_motion_and_flags_degrees() -> None:
+    """The sensor-noise heuristic uses the gyro to remove motion; a degrees mix-up is flagged."""
+    from toolkit.config import filter_config, load_scenario
+    from toolkit.sim.closed_loop import simulate
+    from toolkit.telemetry import schema as S
+    from toolkit.telemetry.validate import _sensor_noise_vs_gyro, unit_warnings
+
+    s = load_scenario("paper", scenario={"duration_s": 300.0, "seed": 5})
+    ch = dict(simulate(s).channels)
+    sig = filter_config(s).sigma_n
+    noise = _sensor_noise_vs_gyro(ch)
+    # recovers the sensor sigma within ~20 % although the body turns at the orbital rate
+    assert np.allclose(noise, sig, rtol=0.2)
+    assert not [w for w in unit_warnings(ch, t_gyro_s=0.1, sigma_n=sig) if "noise" in w]
+    hor = ch[S.HORIZON.topic]
+    vals = hor.values.copy()
+    vals[:, 0] = np.rad2deg(vals[:, 0])  # roll written in degrees
+    ch[S.HORIZON.topic] = S.ChannelData(hor.spec, hor.t_ns, vals)
+    warns = [w for w in unit_warnings(ch, t_gyro_s=0.1, sigma_n=sig) if "noise" in w]
+    assert len(warns) == 1 and "roll_rad" in warns[0] and "degrees" in warns[0]

@@ -173,8 +173,10 @@ def unit_warnings(
 
     - Gyro: an Earth-pointing spacecraft turns at about the orbital rate
       n = |r x v| / |r|^2; a mean gyro rate ~57x that suggests increments in degrees.
-    - Attitude sensors: the sample-to-sample noise (MAD of first differences / sqrt 2)
-      far above the recorded sigma_n suggests degrees (or a wrong sigma).
+    - Attitude sensors: the rotation between consecutive sensor samples minus the
+      gyro's rotation over the same interval is sensor noise (nu_k - nu_{k-1}) plus
+      small gyro errors, whatever the motion; its robust spread far above the
+      recorded sigma_n suggests degrees (or a wrong sigma).
     """
     out: list[str] = []
     g, nav = channels.get(S.GYRO.topic), channels.get(S.NAVIGATION.topic)
@@ -190,19 +192,61 @@ def unit_warnings(
                     "(expected rad)"
                 )
     if sigma_n is not None:
-        for topic, names, sig in (
-            (S.HORIZON.topic, ("roll_rad", "pitch_rad"), sigma_n[:2]),
-            (S.SUN.topic, ("yaw_rad",), sigma_n[2:]),
-        ):
-            ch = channels.get(topic)
-            if ch is None or len(ch) < 10:
-                continue
-            for nm, s in zip(names, sig, strict=True):
-                d = np.diff(ch.col(nm))
-                noise = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2)
-                if s > 0 and noise > 10 * s:
-                    hint = " (degrees instead of rad?)" if 57.3 / 3 < noise / s < 57.3 * 3 else ""
+        noise = _sensor_noise_vs_gyro(channels)
+        if noise is not None:
+            for k, (topic, nm) in enumerate(
+                (
+                    (S.HORIZON.topic, "roll_rad"),
+                    (S.HORIZON.topic, "pitch_rad"),
+                    (S.SUN.topic, "yaw_rad"),
+                )
+            ):
+                s, nz = sigma_n[k], noise[k]
+                if s > 0 and np.isfinite(nz) and nz > 10 * s:
+                    hint = " (degrees instead of rad?)" if 57.3 / 3 < nz / s < 57.3 * 3 else ""
                     out.append(
-                        f"{topic}: {nm} noise {noise:.3g} rad is {noise / s:.0f}x sigma_n {s:.3g} rad{hint}"
+                        f"{topic}: {nm} noise {nz:.3g} rad is {nz / s:.0f}x sigma_n {s:.3g} rad{hint}"
                     )
     return out
+
+
+def _sensor_noise_vs_gyro(channels: dict[str, ChannelData]) -> NDArray[np.float64] | None:
+    """Per-axis noise (rad) of the attitude sensors, motion removed with the gyro; None if not computable.
+
+    Uses epochs where horizon, sun and navigation samples share a time (the
+    toolkit's own layout); the body rotation between consecutive epochs,
+    ``C_BI,k C_BI,k-1^T = exp(-[phi x])``, is compared with the sum of the gyro
+    increments over the interval (coning neglected: second order).
+    """
+    from toolkit import rotations as rot
+
+    hor, sun = channels.get(S.HORIZON.topic), channels.get(S.SUN.topic)
+    nav, g = channels.get(S.NAVIGATION.topic), channels.get(S.GYRO.topic)
+    if hor is None or sun is None or nav is None or g is None or len(g) < 2:
+        return None
+    t = np.intersect1d(np.intersect1d(hor.t_ns, sun.t_ns), nav.t_ns)
+    if len(t) < 10:
+        return None
+    e = np.stack(
+        [
+            hor.col("roll_rad")[np.searchsorted(hor.t_ns, t)],
+            hor.col("pitch_rad")[np.searchsorted(hor.t_ns, t)],
+            sun.col("yaw_rad")[np.searchsorted(sun.t_ns, t)],
+        ],
+        axis=1,
+    )
+    iv = np.searchsorted(nav.t_ns, t)
+    c_li = rot.lvlh_dcm(nav.values[iv, :3], nav.values[iv, 3:6])
+    c_bi = rot.euler321_to_dcm(e) @ c_li
+    phi = rot.dcm_to_rotation_vector(c_bi[1:] @ np.swapaxes(c_bi[:-1], -1, -2))
+    # gyro increments with end time in (t_{k-1}, t_k]
+    cum = np.concatenate([np.zeros((1, 3)), np.cumsum(g.values[:, :3], axis=0)])
+    j = np.searchsorted(g.t_ns, t, side="right")
+    theta = cum[j[1:]] - cum[j[:-1]]
+    # only intervals the gyro covers without a gap
+    ok = (j[1:] > j[:-1]) & (t[:-1] >= g.t_ns[0])
+    if ok.sum() < 10:
+        return None
+    d = (phi - theta)[ok]
+    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    return 1.4826 * mad / math.sqrt(2.0)
