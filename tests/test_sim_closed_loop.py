@@ -78,6 +78,11 @@ def test_time_grid_contract(orbit_run):
         grid_times_ns(3.0, np.array([0, 1, 2, 3, 10**9])),
         [0, 333_333_333, 666_666_667, NS_PER_S, 10**9 * NS_PER_S // 3],
     )
+    # a rate with a large denominator over a day of 100 Hz steps: no int64 overflow
+    k = np.array([0, 1, 8_640_000])
+    np.testing.assert_array_equal(
+        grid_times_ns(0.7071, k), [(int(v) * 10**9 * 10000 * 2 + 7071) // (2 * 7071) for v in k]
+    )
     # navigation is the orbit; pose is the truth relative to LVLH
     nav = ch[NAVIGATION.topic]
     st = orbit_state(s.orbit, nav.t_s)

@@ -100,8 +100,14 @@ def grid_times_ns(hz: float, k: NDArray[np.integer]) -> I64:
     f = Fraction(hz).limit_denominator(1_000_000)
     num, den = f.numerator, f.denominator
     k = np.asarray(k, dtype=np.int64)
+    scale = 2 * NS_PER_S * den
+    if k.size and int(k.max()) * scale >= 2**62:
+        # odd rates (large denominators): Python integers cannot overflow
+        return np.array(
+            [(int(v) * scale + num) // (2 * num) for v in k.ravel()], dtype=np.int64
+        ).reshape(k.shape)
     # round half up of k * 1e9 * den / num, without floats
-    return (2 * k * (NS_PER_S * den) + num) // (2 * num)
+    return (k * scale + num) // (2 * num)
 
 
 def _ratio(a: float, b: float) -> int:
