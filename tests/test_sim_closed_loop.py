@@ -10,6 +10,7 @@ import pytest
 from toolkit import DEG, NS_PER_S
 from toolkit.config import load_scenario
 from toolkit.errors import ConfigError, ToolkitError
+from toolkit.rotations import dcm_to_euler321, quat_to_dcm
 from toolkit.sim.closed_loop import NOISE_STREAMS, grid_times_ns, simulate
 from toolkit.sim.onboard import IdealEstimator, OnboardEstimate, OnboardEstimator
 from toolkit.sim.orbit import orbit_state
@@ -87,8 +88,6 @@ def test_time_grid_contract(orbit_run):
     nav = ch[NAVIGATION.topic]
     st = orbit_state(s.orbit, nav.t_s)
     np.testing.assert_allclose(nav.values[:, :3], st.r_I, atol=1e-6)
-    from toolkit.rotations import dcm_to_euler321, quat_to_dcm
-
     np.testing.assert_allclose(
         dcm_to_euler321(quat_to_dcm(out.pose_q_BL)), ch[TRUTH.topic].cols(*EULER), atol=1e-12
     )
