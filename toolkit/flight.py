@@ -8,6 +8,7 @@ emits, block by block at the control rate.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,7 +36,7 @@ class SskfOnboard:
         self._state = None
         self._lpf_state = None
         self._omega_LI_L = np.asarray(omega_LI_L, dtype=float)
-        self._last = None  # (q_BI, bias, rate)
+        self._last_rate: NDArray[np.float64] | None = None
 
     def step(
         self,
@@ -48,6 +49,7 @@ class SskfOnboard:
         meas_euler_BL_rad: NDArray[np.float64],
         meas_C_LI: NDArray[np.float64],
     ):
+        from toolkit.estimators import _kernels as K
         from toolkit.estimators.lpf import lowpass
         from toolkit.estimators.sskf import run_sskf
         from toolkit.sim.onboard import OnboardEstimate
@@ -61,32 +63,36 @@ class SskfOnboard:
             init_C_LI=np.asarray(C_LI_now, dtype=float),
         )
         out, self._state = run_sskf(inputs, self.cfg, self._state)
+        fs = self._state.floats
+        # the filter's DCM is its state: reading it avoids a quaternion round trip per tick
+        C_BI = fs[K.F_C : K.F_C + 9].reshape(3, 3)
+        C_BL = C_BI @ np.asarray(C_LI_now).T
         if len(out.t_ns):
             rate = out.rate_BI_B_rad_s
             if self.lpf_enabled:
                 rate, self._lpf_state = lowpass(
                     rate, self.cfg.t_gyro_s, self.cfg.lpf_cutoff_hz, self._lpf_state
                 )
-            self._last = (out.q_BI[-1].copy(), out.bias_B_rad_s[-1].copy(), rate[-1].copy())
-        if self._last is None:
-            # before the first gyro sample: the filter's initial attitude (from the t = 0
-            # measurement when there is one), zero bias, and the LVLH rate as the rate estimate
-            from toolkit.estimators import _kernels as K
-
-            fs = self._state.floats
-            C_BI = fs[K.F_C : K.F_C + 9].reshape(3, 3).copy()
-            self._last = (
-                rot.dcm_to_quat(C_BI),
-                fs[K.F_B : K.F_B + 3].copy(),
-                C_BI @ np.asarray(C_LI_now).T @ self._omega_LI_L,
-            )
-        q_BI, bias, rate = self._last
-        C_BL = rot.quat_to_dcm(q_BI) @ np.asarray(C_LI_now).T
+            self._last_rate = rate[-1].copy()
+            q_BI = out.q_BI[-1].copy()
+        else:
+            q_BI = rot.dcm_to_quat(C_BI)
+        if self._last_rate is None:
+            # before the first gyro sample: the LVLH rate is the best rate estimate
+            self._last_rate = C_BL @ self._omega_LI_L
+        # 3-2-1 Euler angles of C_BL (scalar form of rotations.dcm_to_euler321)
+        euler = np.array(
+            [
+                math.atan2(C_BL[1, 2], C_BL[2, 2]),
+                -math.asin(max(-1.0, min(1.0, C_BL[0, 2]))),
+                math.atan2(C_BL[0, 1], C_BL[0, 0]),
+            ]
+        )
         return OnboardEstimate(
             q_BI=q_BI,
-            euler_BL_rad=rot.dcm_to_euler321(C_BL),
-            bias_B_rad_s=bias,
-            omega_BI_B_rad_s=rate,
+            euler_BL_rad=euler,
+            bias_B_rad_s=fs[K.F_B : K.F_B + 3].copy(),
+            omega_BI_B_rad_s=self._last_rate,
         )
 
 
