@@ -107,6 +107,12 @@ def steady_state_range(
     return (-half, half)
 
 
+def _upper_range(upper_bounds: list[float], factor: float) -> tuple[float, float] | None:
+    """(0, factor x the largest chi-square upper bound), None without bounds."""
+    finite = [float(b) for b in upper_bounds if np.isfinite(b) and b > 0]
+    return (0.0, factor * max(finite)) if finite else None
+
+
 def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
     """The default blueprint for ``products`` (views for absent data are left out)."""
     truth = products.has_truth
@@ -156,6 +162,8 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
                 "NEES with 95 % bounds",
                 "/consistency",
                 [*each("/consistency/{f}/nees"), *each("/consistency/{f}/nees_bounds")],
+                # zoomed to the bounds: the initial transient is off the scale
+                _upper_range([f.nees_bounds[1] for f in products.filters if f.nees_bounds], 3.0),
             )
         )
     consistency_views.append(
@@ -163,6 +171,7 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
             "NIS with 95 % bounds",
             "/consistency",
             [*each("/consistency/{f}/nis"), *each("/consistency/{f}/nis_bounds")],
+            _upper_range([hi for f in products.filters for _, hi in f.nis_bounds.values()], 2.0),
         )
     )
     consistency_views.append(
@@ -202,7 +211,15 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
         grid_columns=2,
         name="Control",
     )
-    world = rrb.Spatial3DView(name="3D", origin="/world")
+    world = rrb.Spatial3DView(
+        name="3D",
+        origin="/world",
+        # LVLH is x along track, y -orbit normal, z nadir: look from behind, left and above
+        # (up is -z) so that nadir points down the screen
+        eye_controls=rrb.EyeControls3D(
+            position=(-3.0, -2.5, -1.8), look_target=(0.3, 0.0, 0.3), eye_up=(0.0, 0.0, -1.0)
+        ),
+    )
     summary = rrb.Horizontal(
         rrb.TextDocumentView(name="Summary", origin="/summary"),
         rrb.TextDocumentView(name="Scenario", origin="/scenario"),

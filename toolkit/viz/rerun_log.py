@@ -615,7 +615,7 @@ class _Writer:
         self.rec.log(
             "/world/body/bus",
             rr.Boxes3D(
-                half_sizes=[[0.3, 0.25, 0.2]], colors=[(180, 180, 190, 90)], fill_mode="solid"
+                half_sizes=[[0.2, 0.15, 0.12]], colors=[(150, 150, 165, 110)], fill_mode="solid"
             ),
             static=True,
         )
