@@ -130,11 +130,10 @@ def minmax_indices(t_ns: np.ndarray, values: np.ndarray, bucket_ns: int) -> np.n
     v = np.asarray(values, np.float64)
     if v.ndim == 1:
         return _minmax_indices_1d(t_ns, np.ascontiguousarray(v), int(bucket_ns))
-    parts = [
-        _minmax_indices_1d(t_ns, np.ascontiguousarray(v[:, j]), int(bucket_ns))
-        for j in range(v.shape[1])
-    ]
-    return np.unique(np.concatenate(parts)) if len(parts) > 1 else parts[0]
+    keep = np.zeros(len(t_ns), bool)  # union over columns; a mask is O(N), np.unique sorts
+    for j in range(v.shape[1]):
+        keep[_minmax_indices_1d(t_ns, np.ascontiguousarray(v[:, j]), int(bucket_ns))] = True
+    return np.flatnonzero(keep)
 
 
 def change_point_indices(state: np.ndarray) -> np.ndarray:
