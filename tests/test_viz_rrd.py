@@ -251,9 +251,19 @@ def test_without_truth_logs_estimates_sigma_and_nis_only(tmp_path):
     assert data["/__properties/toolkit"]["static"]["truth_present"] == ["false"]
 
 
-def test_missing_directory_is_a_toolkit_error(tmp_path, products):
-    with pytest.raises(ToolkitError, match="does not exist"):
-        write_replay_rrd(tmp_path / "nope" / "x.rrd", products)
+def test_unwritable_target_is_a_toolkit_error(tmp_path, products):
+    (tmp_path / "taken").mkdir()
+    with pytest.raises(ToolkitError, match="is a directory"):
+        write_replay_rrd(tmp_path / "taken", products)
+    assert [p.name for p in tmp_path.iterdir()] == ["taken"]
+
+
+def test_existing_file_is_replaced_whole(tmp_path, products):
+    target = tmp_path / "out.rrd"
+    target.write_bytes(b"old")
+    write_replay_rrd(target, products)
+    assert target.read_bytes()[:4] != b"old" and target.stat().st_size > 1000
+    assert [p.name for p in tmp_path.iterdir()] == ["out.rrd"]
 
 
 # ----------------------------------------------------------------------------- decimation

@@ -33,7 +33,6 @@ not.
 from __future__ import annotations
 
 import hashlib
-import os
 import uuid
 from collections.abc import Sequence
 from pathlib import Path
@@ -43,6 +42,7 @@ import numpy as np
 import rerun as rr
 
 from toolkit import DEG, HOUR, NS_PER_S, __version__
+from toolkit.atomic import atomic_path
 from toolkit.errors import ToolkitError
 from toolkit.viz.blueprint import AXES, build_blueprint
 from toolkit.viz.products import FilterProducts, ReplayProducts
@@ -670,22 +670,17 @@ class _Writer:
 def write_replay_rrd(path: Path, products: ReplayProducts) -> None:
     """Write ``products`` to the Rerun recording ``path`` (.rrd), with the default blueprint.
 
-    Written to a temporary name beside ``path`` and renamed at the end, so a
-    crash never leaves a half-written file under the final name. Raises
-    ToolkitError (one line) when the directory is not writable.
+    Written to a temporary name beside ``path`` and renamed at the end
+    (``toolkit.atomic``), so a crash never leaves a half-written file under the
+    final name. Raises ToolkitError (one line) when ``path`` cannot be written.
     """
     path = Path(path)
-    if not path.parent.exists():
-        raise ToolkitError(
-            f"{path}: directory {path.parent} does not exist; create it or choose another -o"
-        )
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     rec = rr.RecordingStream(
         "toolkit",
         recording_id=recording_id_for(products),
         send_properties=False,  # the default properties carry the wall-clock start time
     )
-    try:
+    with atomic_path(path) as tmp:
         try:
             rec.save(tmp)
         except Exception as err:  # the SDK reports an unwritable path as a generic error
@@ -695,11 +690,6 @@ def write_replay_rrd(path: Path, products: ReplayProducts) -> None:
         rec.send_blueprint(build_blueprint(products), make_active=True, make_default=True)
         _Writer(rec, products).run()
         rec.flush()
-        rec.disconnect()  # finalizes the file sink (writes the footer)
-        if not tmp.exists():
-            raise ToolkitError(
-                f"{path}: the Rerun SDK wrote nothing; check free disk space and permissions"
-            )
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+        rec.disconnect()  # finalizes the file sink (writes the footer) before the rename
+        if tmp.stat().st_size == 0:
+            raise ToolkitError(f"{path}: the Rerun SDK wrote nothing; check free disk space")
