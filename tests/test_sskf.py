@@ -30,14 +30,14 @@ NOISE_FREE = dict(sigma_v=0.0, sigma_u=0.0, sigma_e=0.0, sigma_n=(0.0, 0.0, 0.0)
 def test_kernel_helpers_match_rotations() -> None:
     rng = np.random.default_rng(3)
     out = np.empty(9)
-    q = np.empty(4)
+    q = np.empty((1, 4))
     rots = Rotation.random(200, random_state=rng)
     # 180 deg turns about each axis and their neighbours exercise every Shepperd branch
     extra = Rotation.from_rotvec(np.vstack([np.eye(3) * np.pi, np.eye(3) * (np.pi - 1e-3)]))
     for r in list(rots) + list(extra):
         c = r.as_matrix().T  # passive C_BI of the active rotation (toolkit contract)
-        K.dcm_to_quat(c.ravel().copy(), q)
-        np.testing.assert_allclose(q, rotations.dcm_to_quat(c), atol=1e-14)
+        K.dcm_to_quat(c.ravel().copy(), 0, q, 0)
+        np.testing.assert_allclose(q[0], rotations.dcm_to_quat(c), atol=1e-14)
         eul = rotations.dcm_to_euler321(c)
         np.testing.assert_allclose(np.array(K.dcm_to_euler321(c.ravel().copy())), eul, atol=1e-13)
         K.euler321_to_dcm(eul[0], eul[1], eul[2], out)

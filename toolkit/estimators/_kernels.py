@@ -169,6 +169,20 @@ def left_mul_inplace(a: np.ndarray, c: np.ndarray, tmp: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def left_mul_c(a: np.ndarray, fs: np.ndarray, tmp: np.ndarray) -> None:
+    """State DCM ``C = a @ C`` in place (``fs[F_C:F_C+9]``), without making a view: views cost
+    a reference-count round trip each, which dominated the per-step time."""
+    for i in range(3):
+        a0 = a[3 * i]
+        a1 = a[3 * i + 1]
+        a2 = a[3 * i + 2]
+        for j in range(3):
+            tmp[3 * i + j] = a0 * fs[F_C + j] + a1 * fs[F_C + 3 + j] + a2 * fs[F_C + 6 + j]
+    for i in range(9):
+        fs[F_C + i] = tmp[i]
+
+
+@njit(cache=True)
 def small_rotation_inplace(d0: float, d1: float, d2: float, c: np.ndarray, tmp: np.ndarray) -> None:
     """``c = (I - [d x]) c`` (eq. 26) for a small correction angle ``d`` (rad)."""
     for j in range(3):
@@ -231,19 +245,14 @@ def dcm_to_euler321(c: np.ndarray) -> tuple[float, float, float]:
 
 
 @njit(cache=True)
-def dcm_to_quat(c: np.ndarray, q: np.ndarray) -> None:
-    """Scalar-last quaternion of a passive flat DCM (Shepperd, w >= 0), as :func:`toolkit.rotations.dcm_to_quat`."""
+def shepperd(c: tuple) -> tuple[float, float, float, float]:
+    """Scalar-last unit quaternion (w >= 0) of a passive DCM held as a row-major 9-tuple,
+    as :func:`toolkit.rotations.dcm_to_quat` (Shepperd's method, same branch choice)."""
     tr = c[0] + c[4] + c[8]
     k0 = 1.0 + 2.0 * c[0] - tr
     k1 = 1.0 + 2.0 * c[4] - tr
     k2 = 1.0 + 2.0 * c[8] - tr
     k3 = 1.0 + tr
-    d_x = c[5] - c[7]
-    d_y = c[6] - c[2]
-    d_z = c[1] - c[3]
-    s_xy = c[1] + c[3]
-    s_xz = c[2] + c[6]
-    s_yz = c[5] + c[7]
     # the largest of 4x^2, 4y^2, 4z^2, 4w^2 keeps the division well conditioned (first on ties)
     idx = 0
     best = k0
@@ -257,24 +266,24 @@ def dcm_to_quat(c: np.ndarray, q: np.ndarray) -> None:
         idx = 3
         best = k3
     r = math.sqrt(best)
+    ri = 1.0 / r
     if idx == 3:
-        x, y, z, w = d_x / r, d_y / r, d_z / r, r
+        x, y, z, w = (c[5] - c[7]) * ri, (c[6] - c[2]) * ri, (c[1] - c[3]) * ri, r
     elif idx == 0:
-        x, y, z, w = r, s_xy / r, s_xz / r, d_x / r
+        x, y, z, w = r, (c[1] + c[3]) * ri, (c[2] + c[6]) * ri, (c[5] - c[7]) * ri
     elif idx == 1:
-        x, y, z, w = s_xy / r, r, s_yz / r, d_y / r
+        x, y, z, w = (c[1] + c[3]) * ri, r, (c[5] + c[7]) * ri, (c[6] - c[2]) * ri
     else:
-        x, y, z, w = s_xz / r, s_yz / r, r, d_z / r
-    sgn = -0.5 if w < 0 else 0.5
-    x *= sgn
-    y *= sgn
-    z *= sgn
-    w *= sgn
-    nrm = math.sqrt(x * x + y * y + z * z + w * w)
-    q[0] = x / nrm
-    q[1] = y / nrm
-    q[2] = z / nrm
-    q[3] = w / nrm
+        x, y, z, w = (c[2] + c[6]) * ri, (c[5] + c[7]) * ri, r, (c[1] - c[3]) * ri
+    # 0.5 * sign(w), then renormalise (one division)
+    f = (-0.5 if w < 0 else 0.5) / math.sqrt(0.25 * (x * x + y * y + z * z + w * w))
+    return x * f, y * f, z * f, w * f
+
+
+@njit(cache=True)
+def dcm_to_quat(c: np.ndarray, off: int, q: np.ndarray, k: int) -> None:
+    """Row ``q[k]``: quaternion of the flat DCM ``c[off:off+9]`` (see :func:`shepperd`)."""
+    quat_row(load9(c, off), q, k)
 
 
 # --- input checks -----------------------------------------------------------------------
@@ -355,7 +364,7 @@ def bridge(fs: np.ndarray, g: float, par: np.ndarray, s9: np.ndarray, t9: np.nda
     """
     f = g / par[P_TG]
     rotvec_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
-    left_mul_inplace(s9, fs[F_C : F_C + 9], t9)
+    left_mul_c(s9, fs, t9)
     g0 = fs[F_GAP]
     fs[F_GAP] = g0 + g
     return par[P_BRIDGE] * ((g0 + g) * (g0 + g) - g0 * g0)
@@ -391,51 +400,117 @@ def bridge_to_measurement(
 
 
 @njit(cache=True)
-def propagate_attitude(
-    fs: np.ndarray,
-    ist: np.ndarray,
-    tk: int,
+def inc_tuple(t0: float, t1: float, t2: float) -> tuple:
+    """:func:`inc_dcm` as a 9-tuple: the per-step path keeps it in registers (arrays as
+    temporaries force memory round trips because they might alias the state)."""
+    tt = t0 * t0 + t1 * t1 + t2 * t2
+    return (
+        1.0 + 0.5 * (t0 * t0 - tt),
+        t2 + 0.5 * t0 * t1,
+        -t1 + 0.5 * t0 * t2,
+        -t2 + 0.5 * t1 * t0,
+        1.0 + 0.5 * (t1 * t1 - tt),
+        t0 + 0.5 * t1 * t2,
+        t1 + 0.5 * t2 * t0,
+        -t0 + 0.5 * t2 * t1,
+        1.0 + 0.5 * (t2 * t2 - tt),
+    )
+
+
+@njit(cache=True)
+def load9(fs: np.ndarray, off: int) -> tuple:
+    """``fs[off:off+9]`` as a tuple (the per-step path keeps the DCM in registers)."""
+    return (
+        fs[off], fs[off + 1], fs[off + 2], fs[off + 3], fs[off + 4],
+        fs[off + 5], fs[off + 6], fs[off + 7], fs[off + 8],
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def store9(fs: np.ndarray, off: int, c: tuple) -> None:
+    for i in range(9):
+        fs[off + i] = c[i]
+
+
+@njit(cache=True)
+def mul_tuple(a: tuple, c: tuple) -> tuple:
+    """``a @ c`` for 3x3 matrices held as row-major 9-tuples."""
+    return (
+        a[0] * c[0] + a[1] * c[3] + a[2] * c[6],
+        a[0] * c[1] + a[1] * c[4] + a[2] * c[7],
+        a[0] * c[2] + a[1] * c[5] + a[2] * c[8],
+        a[3] * c[0] + a[4] * c[3] + a[5] * c[6],
+        a[3] * c[1] + a[4] * c[4] + a[5] * c[7],
+        a[3] * c[2] + a[4] * c[5] + a[5] * c[8],
+        a[6] * c[0] + a[7] * c[3] + a[8] * c[6],
+        a[6] * c[1] + a[7] * c[4] + a[8] * c[7],
+        a[6] * c[2] + a[7] * c[5] + a[8] * c[8],
+    )
+
+
+@njit(cache=True)
+def quat_row(c: tuple, q: np.ndarray, k: int) -> None:
+    """``q[k]`` = scalar-last quaternion of the 9-tuple DCM ``c``."""
+    x, y, z, w = shepperd(c)
+    q[k, 0] = x
+    q[k, 1] = y
+    q[k, 2] = z
+    q[k, 3] = w
+
+
+@njit(cache=True)
+def gyro_step(
+    c: tuple,
+    e0: float,
+    e1: float,
+    e2: float,
     d0: float,
     d1: float,
     d2: float,
+    b0: float,
+    b1: float,
+    b2: float,
+    tg: float,
+    alpha: float,
+    has_rate: bool,
+) -> tuple:
+    """One propagation (eqs. 6-9) on registers: returns (C_k,I, C_inc, theta_hat (3), EMA (3)).
+
+    ``theta_hat = phi - T b_hat``; ``C_k,I = C_{k,k-1} C_{k-1,I}`` with the second-order
+    increment; the EMA smooths theta_hat (factor ``alpha``) for bridging and extrapolation.
+    """
+    t0 = d0 - tg * b0
+    t1 = d1 - tg * b1
+    t2 = d2 - tg * b2
+    a = inc_tuple(t0, t1, t2)
+    cn = mul_tuple(a, c)
+    if has_rate:
+        e0 = e0 + alpha * (t0 - e0)
+        e1 = e1 + alpha * (t1 - e1)
+        e2 = e2 + alpha * (t2 - e2)
+    else:
+        e0, e1, e2 = t0, t1, t2
+    return cn, a, t0, t1, t2, e0, e1, e2  # fmt: skip
+
+
+@njit(cache=True)
+def bridge_gap(
+    fs: np.ndarray,
+    ist: np.ndarray,
+    tk: int,
     par: np.ndarray,
     ipar: np.ndarray,
-    s9: np.ndarray,
-    t9: np.ndarray,
-    th: np.ndarray,
     cg: np.ndarray,
+    t9: np.ndarray,
 ) -> tuple[float, float]:
-    """Eqs. 6-9 over one gyro increment, bridging a gap first (its DCM left in ``cg``).
-
-    Writes theta_hat to ``th``; returns (bridged seconds, added variance), (0, 0) without a gap.
-    """
-    tg = par[P_TG]
+    """Before the increment ending at ``tk``: if samples are missing (``t_k - t_state > 1.5 T``),
+    rotate over the uncovered time with the smoothed rate. Returns (seconds, added variance)."""
     tg_ns = ipar[Q_TG_NS]
-    # theta_hat = phi - T b_hat (eq. 6)
-    th[0] = d0 - tg * fs[F_B]
-    th[1] = d1 - tg * fs[F_B + 1]
-    th[2] = d2 - tg * fs[F_B + 2]
-    gap = 0.0
-    dvar = 0.0
     dt_ns = tk - ist[I_T_STATE]
     if 2 * dt_ns > 3 * tg_ns:
-        # missing increments: rotate with the smoothed rate over the uncovered time
         gap = (dt_ns - tg_ns) * 1e-9
-        dvar = bridge(fs, gap, par, cg, t9)
-    fs[F_GAP] = 0.0
-    inc_dcm(th[0], th[1], th[2], s9)
-    left_mul_inplace(s9, fs[F_C : F_C + 9], t9)
-    if ist[I_HAS_RATE] == 1:
-        a = par[P_ALPHA]
-        for i in range(3):
-            fs[F_EMA + i] += a * (th[i] - fs[F_EMA + i])
-    else:
-        for i in range(3):
-            fs[F_EMA + i] = th[i]
-        ist[I_HAS_RATE] = 1
-    ist[I_T_STATE] = tk
-    ist[I_T_GYRO] = tk
-    return gap, dvar
+        return gap, bridge(fs, gap, par, cg, t9)
+    return 0.0, 0.0
 
 
 @njit(cache=True)
@@ -528,13 +603,6 @@ def residual(
 
 
 @njit(cache=True)
-def epoch_due(ist: np.ndarray, tm: int) -> bool:
-    """Correction rule: due at the first measurement at or after the next epoch, minus half the last sensor interval."""
-    tol = (tm - ist[I_T_MEAS]) // 2
-    return tm >= ist[I_NEXT_DUE] - tol
-
-
-@njit(cache=True)
 def advance_epoch(ist: np.ndarray, tm: int, tup_ns: int) -> None:
     """Next epoch on the grid t_init + j T_up, at least T_up/2 after this correction."""
     nd = ist[I_NEXT_DUE] + tup_ns
@@ -548,25 +616,42 @@ def advance_epoch(ist: np.ndarray, tm: int, tup_ns: int) -> None:
 
 @njit(cache=True)
 def sskf_axis_cov(
-    fs: np.ndarray, ist: np.ndarray, par: np.ndarray, t: int, i: int
+    dt_ns: int,
+    p_post: float,
+    p_tb_post: float,
+    p_bb: float,
+    p_fwd: float,
+    p_tb_fwd: float,
+    sv2: float,
+    su2: float,
+    extra: float,
 ) -> tuple[float, float, float]:
-    """Analytic (P_tt, P_tb, P_bb) of axis i at time t (paper sign: P_tb > 0), saw-tooth / dropout growth."""
-    su = par[P_SU]
-    if t == ist[I_T_CORR + i]:
-        return par[P_PPOST + i], par[P_PTBP + i], par[P_PBB + i]
-    tau = (t - ist[I_T_CORR + i]) * 1e-9
-    sv = par[P_SV]
+    """Analytic (P_tt, P_tb, P_bb) of one axis ``dt_ns`` after its last correction (paper sign:
+    P_tb > 0): the saw-tooth between corrections and the growth across a dropout
+    (:func:`toolkit.estimators.steady_state.dropout_variance`). Scalars only: array arguments
+    cost a reference-count round trip per call."""
+    if dt_ns == 0:
+        return p_post, p_tb_post, p_bb
+    tau = dt_ns * 1e-9
     ptt = (
-        par[P_PFWD + i]
-        + 2.0 * tau * par[P_PTBF + i]
-        + tau * tau * par[P_PBB + i]
-        + sv * sv * tau
-        + su * su * tau * tau * tau / 3.0
-        + fs[F_EXTRA + i]
+        p_fwd
+        + tau * (2.0 * p_tb_fwd + tau * p_bb)
+        + sv2 * tau
+        + su2 / 3.0 * tau * tau * tau
+        + extra
     )
-    ptb = par[P_PTBF + i] + tau * par[P_PBB + i] + 0.5 * su * su * tau * tau
-    pbb = par[P_PBB + i] + su * su * tau
-    return ptt, ptb, pbb
+    ptb = p_tb_fwd + tau * p_bb + 0.5 * su2 * tau * tau
+    return ptt, ptb, p_bb + su2 * tau
+
+
+@njit(cache=True, inline="always")
+def axis_cov_at(fs: np.ndarray, ist: np.ndarray, par: np.ndarray, t: int, i: int) -> tuple:
+    su = par[P_SU]
+    sv = par[P_SV]
+    return sskf_axis_cov(
+        t - ist[I_T_CORR + i], par[P_PPOST + i], par[P_PTBP + i], par[P_PBB + i], par[P_PFWD + i],
+        par[P_PTBF + i], sv * sv, su * su, fs[F_EXTRA + i],
+    )  # fmt: skip
 
 
 @njit(cache=True)
@@ -608,12 +693,19 @@ def sskf_meas(
                 fs, ist, tm, e0, e1, e2, cli[m], par, sc[0:9], sc[9:18], sc[18:27]
             )
             ist[I_NEXT_DUE] = tm + ipar[Q_TUP_NS]
-    else:
+    elif tm - ist[I_T_STATE] > ipar[Q_TG_NS]:
         g, dvar = bridge_to_measurement(fs, ist, tm, par, ipar, sc[0:9], sc[9:18])
         if g > 0.0:
             for i in range(3):
                 fs[F_EXTRA + i] += dvar
-    if ist[I_FLAG] == 2 and ist[I_T_INIT] != tm and epoch_due(ist, tm) and nvalid > 0:
+    # epoch rule: due at the first measurement at or after the next epoch, less half the last
+    # sensor interval (jitter); written out so the common path makes no calls
+    if (
+        nvalid > 0
+        and ist[I_FLAG] == 2
+        and ist[I_T_INIT] != tm
+        and tm >= ist[I_NEXT_DUE] - (tm - ist[I_T_MEAS]) // 2
+    ):
         residual(fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36])
         nis = 0.0
         d = sc[39:42]
@@ -621,7 +713,7 @@ def sskf_meas(
             d[i] = 0.0
             if math.isnan(eul[m, i]):
                 continue
-            ptt, ptb, pbb = sskf_axis_cov(fs, ist, par, tm, i)
+            ptt, ptb, pbb = axis_cov_at(fs, ist, par, tm, i)
             sn = par[P_SN + i]
             s = ptt + sn * sn
             m_innov[m, i] = r[i]
@@ -639,7 +731,7 @@ def sskf_meas(
         advance_epoch(ist, tm, ipar[Q_TUP_NS])
     ist[I_T_MEAS] = tm
     for i in range(3):
-        ptt, ptb, pbb = sskf_axis_cov(fs, ist, par, tm, i)
+        ptt, ptb, pbb = axis_cov_at(fs, ist, par, tm, i)
         m_cov[m, i, i] = ptt
         # filter error state [eps, b_hat - b]: the cross term has the opposite sign
         m_cov[m, i, 3 + i] = -ptb
@@ -671,112 +763,139 @@ def sskf_kernel(
     m_dof: np.ndarray,
     m_cov: np.ndarray,
 ) -> None:
-    """Fold the SSKF over one block of inputs, mutating the state ``fs``/``ist`` (see module doc)."""
+    """Fold the SSKF over one block of inputs, mutating the state ``fs``/``ist`` (see module doc).
+
+    One event loop, everything on the per-step path written out here: C_hat is held in
+    registers (a 9-tuple) and the common measurement (not an epoch) is handled inline;
+    only rare events (epochs, initialisation, gaps) call helpers, because a call or a
+    view carrying arrays costs reference-count round trips that would dominate the step.
+    """
     n = gyro_t.shape[0]
     nm = meas_t.shape[0]
     sc = np.zeros(64)
-    th = np.zeros(3)
+    t9 = np.zeros(9)
+    cg = np.zeros(9)
     tg = par[P_TG]
+    inv_tg = 1.0 / tg
+    alpha = par[P_ALPHA]
     sv2 = par[P_SV] * par[P_SV]
     su2 = par[P_SU] * par[P_SU]
+    su2_3 = su2 / 3.0
+    tg_ns = ipar[Q_TG_NS]
+    c = load9(fs, F_C)
+    th0 = 0.0
+    th1 = 0.0
+    th2 = 0.0
+    k = 0
     m = 0
-    for k in range(n):
-        tk = gyro_t[k]
-        while m < nm and meas_t[m] < tk:
-            sskf_meas(
-                m,
-                meas_t,
-                eul,
-                cli,
-                fs,
-                ist,
-                par,
-                ipar,
-                m_used,
-                m_innov,
-                m_isig,
-                m_nis,
-                m_dof,
-                m_cov,
-                sc,
-            )
+    pend = -1  # gyro row propagated, its output written after a measurement at the same time
+    while True:
+        if pend >= 0:
+            do_meas = m < nm and meas_t[m] == gyro_t[pend]
+        else:
+            do_meas = m < nm and (k >= n or meas_t[m] < gyro_t[k])
+        if do_meas:
+            tm = meas_t[m]
+            if (
+                ist[I_FLAG] == 2
+                and tm - ist[I_T_STATE] <= tg_ns
+                and tm < ist[I_NEXT_DUE] - (tm - ist[I_T_MEAS]) // 2
+            ):
+                # initialised, no gap open, not an epoch: no correction, report the state
+                for i in range(3):
+                    m_innov[m, i] = np.nan
+                    m_isig[m, i] = np.nan
+                m_nis[m] = np.nan
+                m_dof[m] = 0
+                m_used[m] = False
+                ist[I_T_MEAS] = tm
+                for i in range(3):
+                    ptt, ptb, pbb = sskf_axis_cov(
+                        tm - ist[I_T_CORR + i], par[P_PPOST + i], par[P_PTBP + i], par[P_PBB + i],
+                        par[P_PFWD + i], par[P_PTBF + i], sv2, su2, fs[F_EXTRA + i],
+                    )  # fmt: skip
+                    m_cov[m, i, i] = ptt
+                    # filter error state [eps, b_hat - b]: the cross term has the opposite sign
+                    m_cov[m, i, 3 + i] = -ptb
+                    m_cov[m, 3 + i, i] = -ptb
+                    m_cov[m, 3 + i, 3 + i] = pbb
+            else:
+                store9(fs, F_C, c)
+                sskf_meas(
+                    m,
+                    meas_t,
+                    eul,
+                    cli,
+                    fs,
+                    ist,
+                    par,
+                    ipar,
+                    m_used,
+                    m_innov,
+                    m_isig,
+                    m_nis,
+                    m_dof,
+                    m_cov,
+                    sc,
+                )
+                c = load9(fs, F_C)
             m += 1
+            if pend < 0:
+                continue
+        if pend >= 0:
+            # output row (after the step's propagation and any correction at its time)
+            tk = gyro_t[pend]
+            quat_row(c, o_q, pend)
+            # rate estimate theta_hat / T_gyro (eq. 29)
+            o_rate[pend, 0] = th0 * inv_tg
+            o_rate[pend, 1] = th1 * inv_tg
+            o_rate[pend, 2] = th2 * inv_tg
+            for i in range(3):
+                o_b[pend, i] = fs[F_B + i]
+                if tk == ist[I_T_CORR + i]:
+                    o_sa[pend, i] = math.sqrt(par[P_PPOST + i])
+                    o_sb[pend, i] = math.sqrt(par[P_PBB + i])
+                else:
+                    # saw-tooth / dropout growth since the axis's last correction (dropout_variance)
+                    tau = (tk - ist[I_T_CORR + i]) * 1e-9
+                    v = (
+                        par[P_PFWD + i]
+                        + tau * (2.0 * par[P_PTBF + i] + tau * par[P_PBB + i])
+                        + sv2 * tau
+                        + su2_3 * tau * tau * tau
+                        + fs[F_EXTRA + i]
+                    )
+                    o_sa[pend, i] = math.sqrt(v)
+                    o_sb[pend, i] = math.sqrt(par[P_PBB + i] + su2 * tau)
+            pend = -1
+            continue
+        if k >= n:
+            break
+        # gyro step k (eqs. 6-9)
+        tk = gyro_t[k]
         if ist[I_FLAG] == 0:
-            provisional_init(fs, ist, init_cli, tk, ipar[Q_TG_NS])
-        gap, dvar = propagate_attitude(
-            fs,
-            ist,
-            tk,
-            dth[k, 0],
-            dth[k, 1],
-            dth[k, 2],
-            par,
-            ipar,
-            sc[0:9],
-            sc[9:18],
-            th,
-            sc[18:27],
-        )
-        if gap > 0.0:
+            provisional_init(fs, ist, init_cli, tk, tg_ns)
+            c = load9(fs, F_C)
+        if 2 * (tk - ist[I_T_STATE]) > 3 * tg_ns:
+            store9(fs, F_C, c)
+            gap, dvar = bridge_gap(fs, ist, tk, par, ipar, cg, t9)
             for i in range(3):
                 fs[F_EXTRA + i] += dvar
-        while m < nm and meas_t[m] == tk:
-            sskf_meas(
-                m,
-                meas_t,
-                eul,
-                cli,
-                fs,
-                ist,
-                par,
-                ipar,
-                m_used,
-                m_innov,
-                m_isig,
-                m_nis,
-                m_dof,
-                m_cov,
-                sc,
-            )
-            m += 1
-        # output row k
-        dcm_to_quat(fs[F_C : F_C + 9], o_q[k])
-        for i in range(3):
-            o_b[k, i] = fs[F_B + i]
-            o_rate[k, i] = th[i] / tg
-            if tk == ist[I_T_CORR + i]:
-                o_sa[k, i] = math.sqrt(par[P_PPOST + i])
-                o_sb[k, i] = math.sqrt(par[P_PBB + i])
-            else:
-                tau = (tk - ist[I_T_CORR + i]) * 1e-9
-                v = (
-                    par[P_PFWD + i]
-                    + tau * (2.0 * par[P_PTBF + i] + tau * par[P_PBB + i])
-                    + sv2 * tau
-                    + su2 * tau * tau * tau / 3.0
-                    + fs[F_EXTRA + i]
-                )
-                o_sa[k, i] = math.sqrt(v)
-                o_sb[k, i] = math.sqrt(par[P_PBB + i] + su2 * tau)
-    while m < nm:
-        sskf_meas(
-            m,
-            meas_t,
-            eul,
-            cli,
-            fs,
-            ist,
-            par,
-            ipar,
-            m_used,
-            m_innov,
-            m_isig,
-            m_nis,
-            m_dof,
-            m_cov,
-            sc,
-        )
-        m += 1
+            c = load9(fs, F_C)
+        fs[F_GAP] = 0.0
+        c, a, th0, th1, th2, e0, e1, e2 = gyro_step(
+            c, fs[F_EMA], fs[F_EMA + 1], fs[F_EMA + 2], dth[k, 0], dth[k, 1], dth[k, 2],
+            fs[F_B], fs[F_B + 1], fs[F_B + 2], tg, alpha, ist[I_HAS_RATE] == 1,
+        )  # fmt: skip
+        fs[F_EMA] = e0
+        fs[F_EMA + 1] = e1
+        fs[F_EMA + 2] = e2
+        ist[I_HAS_RATE] = 1
+        ist[I_T_STATE] = tk
+        ist[I_T_GYRO] = tk
+        pend = k
+        k += 1
+    store9(fs, F_C, c)
 
 
 # --- EKF --------------------------------------------------------------------------------------
@@ -793,33 +912,35 @@ def ekf_reset_cov(fs: np.ndarray, par: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def ekf_propagate_cov(
-    p: np.ndarray, c: np.ndarray, t: float, qa: float, qab: float, qb: float, w: np.ndarray
-) -> None:
+def block9(p: np.ndarray, r0: int, c0: int) -> tuple:
+    """The 3x3 block ``P[r0:r0+3, c0:c0+3]`` of the flat 6x6 ``p`` as a row-major 9-tuple."""
+    o = 6 * r0 + c0
+    return (
+        p[o], p[o + 1], p[o + 2], p[o + 6], p[o + 7], p[o + 8], p[o + 12], p[o + 13], p[o + 14],
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def ekf_propagate_cov(p: np.ndarray, c: tuple, t: float, qa: float, qab: float, qb: float) -> None:
     """``P = Phi P Phi^T + Q`` with ``Phi = [[C, -t I], [0, I]]`` (blocks, no 6x6 products).
 
     With ``P = [[A, X], [X^T, D]]``: ``A' = C A C^T - t (C X + (C X)^T) + t^2 D + qa I``,
     ``X' = C X - t D - qab I``, ``D' = D + qb I``; ``Q`` is the discrete gyro noise
     of eqs. 1-5 (Var beta = qa, Var alpha = qb, Cov(beta, alpha) = qab; the bias
-    error is b_hat - b, hence -qab).
+    error is b_hat - b, hence -qab). ``c`` is a 9-tuple, the blocks live in registers.
     """
-    # w[0:9] = C A, w[9:18] = C X
-    for i in range(3):
-        c0 = c[3 * i]
-        c1 = c[3 * i + 1]
-        c2 = c[3 * i + 2]
-        for j in range(3):
-            w[3 * i + j] = c0 * p[j] + c1 * p[6 + j] + c2 * p[12 + j]
-            w[9 + 3 * i + j] = c0 * p[3 + j] + c1 * p[9 + j] + c2 * p[15 + j]
+    ca = mul_tuple(c, block9(p, 0, 0))
+    w = mul_tuple(c, block9(p, 0, 3))
+    d = block9(p, 3, 3)
     t2 = t * t
     for i in range(3):
         for j in range(i, 3):
             a = (
-                w[3 * i] * c[3 * j]
-                + w[3 * i + 1] * c[3 * j + 1]
-                + w[3 * i + 2] * c[3 * j + 2]
-                - t * (w[9 + 3 * i + j] + w[9 + 3 * j + i])
-                + t2 * p[6 * (3 + i) + 3 + j]
+                ca[3 * i] * c[3 * j]
+                + ca[3 * i + 1] * c[3 * j + 1]
+                + ca[3 * i + 2] * c[3 * j + 2]
+                - t * (w[3 * i + j] + w[3 * j + i])
+                + t2 * d[3 * i + j]
             )
             if i == j:
                 a += qa
@@ -827,7 +948,7 @@ def ekf_propagate_cov(
             p[6 * j + i] = a
     for i in range(3):
         for j in range(3):
-            x = w[9 + 3 * i + j] - t * p[6 * (3 + i) + 3 + j]
+            x = w[3 * i + j] - t * d[3 * i + j]
             if i == j:
                 x -= qab
             p[6 * i + 3 + j] = x
@@ -837,15 +958,11 @@ def ekf_propagate_cov(
 
 
 @njit(cache=True)
-def ekf_gap_cov(
-    p: np.ndarray, cg: np.ndarray, g: float, dvar: float, par: np.ndarray, w: np.ndarray
-) -> None:
+def ekf_gap_cov(p: np.ndarray, cg: tuple, g: float, dvar: float, par: np.ndarray) -> None:
     """Covariance over ``g`` bridged seconds (DCM ``cg``): the gyro noise model over g plus the bridging error."""
     sv2 = par[P_SV] * par[P_SV]
     su2 = par[P_SU] * par[P_SU]
-    ekf_propagate_cov(
-        p, cg, g, sv2 * g + su2 * g * g * g / 3.0 + dvar, 0.5 * su2 * g * g, su2 * g, w
-    )
+    ekf_propagate_cov(p, cg, g, sv2 * g + su2 * g * g * g / 3.0 + dvar, 0.5 * su2 * g * g, su2 * g)
 
 
 @njit(cache=True)
@@ -924,11 +1041,16 @@ def ekf_meas(
             )
             ist[I_NEXT_DUE] = tm + ipar[Q_TUP_NS]
             ekf_reset_cov(fs, par)
-    else:
+    elif tm - ist[I_T_STATE] > ipar[Q_TG_NS]:
         g, dvar = bridge_to_measurement(fs, ist, tm, par, ipar, sc[0:9], sc[9:18])
         if g > 0.0:
-            ekf_gap_cov(p, sc[0:9], g, dvar, par, sc[46:64])
-    if ist[I_FLAG] == 2 and ist[I_T_INIT] != tm and epoch_due(ist, tm) and nvalid > 0:
+            ekf_gap_cov(p, load9(sc, 0), g, dvar, par)
+    if (
+        nvalid > 0
+        and ist[I_FLAG] == 2
+        and ist[I_T_INIT] != tm
+        and tm >= ist[I_NEXT_DUE] - (tm - ist[I_T_MEAS]) // 2
+    ):
         residual(fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36])
         xh = sc[40:46]
         for j in range(6):
@@ -993,104 +1115,122 @@ def ekf_kernel(
     m_rej: np.ndarray,
     m_cov: np.ndarray,
 ) -> None:
-    """Fold the EKF over one block of inputs, mutating the state ``fs``/``ist`` (see module doc)."""
+    """Fold the EKF over one block of inputs, mutating the state ``fs``/``ist`` (see module doc).
+
+    The event loop of :func:`sskf_kernel`; the covariance is propagated in place with
+    the block form of Phi (:func:`ekf_propagate_cov`).
+    """
     n = gyro_t.shape[0]
     nm = meas_t.shape[0]
     sc = np.zeros(128)
-    th = np.zeros(3)
+    t9 = np.zeros(9)
+    cg = np.zeros(9)
     tg = par[P_TG]
+    inv_tg = 1.0 / tg
+    alpha = par[P_ALPHA]
     se2 = par[P_SE] * par[P_SE]
+    qa = par[P_QA]
+    qab = par[P_QAB]
+    qb = par[P_QB]
+    tg_ns = ipar[Q_TG_NS]
     p = fs[F_P : F_P + 36]
+    c = load9(fs, F_C)
+    th0 = 0.0
+    th1 = 0.0
+    th2 = 0.0
+    k = 0
     m = 0
-    for k in range(n):
+    pend = -1
+    while True:
+        if pend >= 0:
+            do_meas = m < nm and meas_t[m] == gyro_t[pend]
+        else:
+            do_meas = m < nm and (k >= n or meas_t[m] < gyro_t[k])
+        if do_meas:
+            tm = meas_t[m]
+            if (
+                ist[I_FLAG] == 2
+                and tm - ist[I_T_STATE] <= tg_ns
+                and tm < ist[I_NEXT_DUE] - (tm - ist[I_T_MEAS]) // 2
+            ):
+                for i in range(3):
+                    m_innov[m, i] = np.nan
+                    m_isig[m, i] = np.nan
+                    m_rej[m, i] = False
+                m_nis[m] = np.nan
+                m_dof[m] = 0
+                m_used[m] = False
+                ist[I_T_MEAS] = tm
+                for a_ in range(6):
+                    for b_ in range(6):
+                        m_cov[m, a_, b_] = p[6 * a_ + b_]
+                for i in range(3):
+                    m_cov[m, i, i] += se2
+            else:
+                store9(fs, F_C, c)
+                ekf_meas(
+                    m,
+                    meas_t,
+                    eul,
+                    cli,
+                    fs,
+                    ist,
+                    par,
+                    ipar,
+                    m_used,
+                    m_innov,
+                    m_isig,
+                    m_nis,
+                    m_dof,
+                    m_rej,
+                    m_cov,
+                    sc,
+                )
+                c = load9(fs, F_C)
+            m += 1
+            if pend < 0:
+                continue
+        if pend >= 0:
+            quat_row(c, o_q, pend)
+            o_rate[pend, 0] = th0 * inv_tg
+            o_rate[pend, 1] = th1 * inv_tg
+            o_rate[pend, 2] = th2 * inv_tg
+            for i in range(3):
+                o_b[pend, i] = fs[F_B + i]
+                # reported attitude variance: the readout-free state's plus the readout (see ekf.py)
+                o_sa[pend, i] = math.sqrt(p[7 * i] + se2)
+                o_sb[pend, i] = math.sqrt(p[7 * (3 + i)])
+            pend = -1
+            continue
+        if k >= n:
+            break
         tk = gyro_t[k]
-        while m < nm and meas_t[m] < tk:
-            ekf_meas(
-                m,
-                meas_t,
-                eul,
-                cli,
-                fs,
-                ist,
-                par,
-                ipar,
-                m_used,
-                m_innov,
-                m_isig,
-                m_nis,
-                m_dof,
-                m_rej,
-                m_cov,
-                sc,
-            )
-            m += 1
         if ist[I_FLAG] == 0:
-            provisional_init(fs, ist, init_cli, tk, ipar[Q_TG_NS])
+            provisional_init(fs, ist, init_cli, tk, tg_ns)
             ekf_reset_cov(fs, par)
-        gap, dvar = propagate_attitude(
-            fs,
-            ist,
-            tk,
-            dth[k, 0],
-            dth[k, 1],
-            dth[k, 2],
-            par,
-            ipar,
-            sc[0:9],
-            sc[9:18],
-            th,
-            sc[36:45],
-        )
-        if gap > 0.0:
-            ekf_gap_cov(p, sc[36:45], gap, dvar, par, sc[18:36])
-        inc_dcm(th[0], th[1], th[2], sc[0:9])
-        ekf_propagate_cov(p, sc[0:9], tg, par[P_QA], par[P_QAB], par[P_QB], sc[18:36])
-        while m < nm and meas_t[m] == tk:
-            ekf_meas(
-                m,
-                meas_t,
-                eul,
-                cli,
-                fs,
-                ist,
-                par,
-                ipar,
-                m_used,
-                m_innov,
-                m_isig,
-                m_nis,
-                m_dof,
-                m_rej,
-                m_cov,
-                sc,
-            )
-            m += 1
-        dcm_to_quat(fs[F_C : F_C + 9], o_q[k])
-        for i in range(3):
-            o_b[k, i] = fs[F_B + i]
-            o_rate[k, i] = th[i] / tg
-            o_sa[k, i] = math.sqrt(p[7 * i] + se2)
-            o_sb[k, i] = math.sqrt(p[7 * (3 + i)])
-    while m < nm:
-        ekf_meas(
-            m,
-            meas_t,
-            eul,
-            cli,
-            fs,
-            ist,
-            par,
-            ipar,
-            m_used,
-            m_innov,
-            m_isig,
-            m_nis,
-            m_dof,
-            m_rej,
-            m_cov,
-            sc,
-        )
-        m += 1
+            c = load9(fs, F_C)
+        if 2 * (tk - ist[I_T_STATE]) > 3 * tg_ns:
+            store9(fs, F_C, c)
+            gap, dvar = bridge_gap(fs, ist, tk, par, ipar, cg, t9)
+            # covariance over the bridged time, plus the error of the rate used to bridge it
+            ekf_gap_cov(p, load9(cg, 0), gap, dvar, par)
+            c = load9(fs, F_C)
+        fs[F_GAP] = 0.0
+        c, a, th0, th1, th2, e0, e1, e2 = gyro_step(
+            c, fs[F_EMA], fs[F_EMA + 1], fs[F_EMA + 2], dth[k, 0], dth[k, 1], dth[k, 2],
+            fs[F_B], fs[F_B + 1], fs[F_B + 2], tg, alpha, ist[I_HAS_RATE] == 1,
+        )  # fmt: skip
+        fs[F_EMA] = e0
+        fs[F_EMA + 1] = e1
+        fs[F_EMA + 2] = e2
+        ist[I_HAS_RATE] = 1
+        ist[I_T_STATE] = tk
+        ist[I_T_GYRO] = tk
+        # P = Phi P Phi^T + Q, Phi = [[C_inc, -T I], [0, I]]
+        ekf_propagate_cov(p, a, tg, qa, qab, qb)
+        pend = k
+        k += 1
+    store9(fs, F_C, c)
 
 
 # --- low-pass filter --------------------------------------------------------------------------
