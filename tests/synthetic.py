@@ -205,3 +205,35 @@ def pure_python_kernels():
     finally:
         for k, v in saved.items():
             setattr(_kernels, k, v)
+
+
+OUTPUT_FIELDS = (
+    "t_ns",
+    "q_BI",
+    "bias_B_rad_s",
+    "sigma_att_rad",
+    "sigma_bias_rad_s",
+    "rate_BI_B_rad_s",
+    "meas_used",
+    "innovation_rad",
+    "innovation_sigma_rad",
+    "nis",
+    "nis_dof",
+    "rejected",
+    "cov_post",
+)
+
+
+def concat_outputs(outs: list) -> dict[str, np.ndarray]:
+    return {f: np.concatenate([getattr(o, f) for o in outs]) for f in OUTPUT_FIELDS}
+
+
+def split_run(run, inp: FilterInputs, cfg: FilterConfig, cuts_ns: list[int]):
+    """Run ``run`` over consecutive time blocks (t_lo, t_hi]; returns (concatenated fields, state)."""
+    state = None
+    outs = []
+    edges = [-(2**62), *cuts_ns, 2**62]
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        o, state = run(slice_inputs(inp, lo, hi), cfg, state)
+        outs.append(o)
+    return concat_outputs(outs), state

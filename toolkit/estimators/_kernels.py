@@ -14,6 +14,11 @@ Conventions
     Residual (eq. 22): ``E = C_att C_hat^T ~ I - [r x]``, ``r = 1/2 vex(E^T - E)
     ~ nu - eps``; the SSKF applies ``C(+) = (I - [delta x]) C(-)``.
 
+Speed: the per-gyro-step path holds the DCM in registers (9-tuples) and calls no
+function that takes arrays, and creates no array views: on this machine each such call
+or view costs a reference-count round trip (tens of ns), more than the step's maths.
+Rare events (correction epochs, initialisation, gaps) use the array helpers.
+
 Event order inside one call (identical for any split of the input at times):
     for each gyro sample k: every measurement with t_m < t_k (estimate
     extrapolated from the last gyro time to t_m with the smoothed rate), then
@@ -158,14 +163,6 @@ def mul33_nt(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
             out[3 * i + j] = (
                 a[3 * i] * b[3 * j] + a[3 * i + 1] * b[3 * j + 1] + a[3 * i + 2] * b[3 * j + 2]
             )
-
-
-@njit(cache=True)
-def left_mul_inplace(a: np.ndarray, c: np.ndarray, tmp: np.ndarray) -> None:
-    """``c = a @ c`` using ``tmp`` (9,)."""
-    mul33(a, c, tmp)
-    for i in range(9):
-        c[i] = tmp[i]
 
 
 @njit(cache=True)

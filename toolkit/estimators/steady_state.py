@@ -106,9 +106,7 @@ def steady_state(
         *(np.asarray(a, dtype=float) for a in (sigma_v, sigma_u, sigma_e, sigma_n, t_update))
     )
     if np.any(~(sn > 0)) or np.any(~(t > 0)):
-        raise ConfigError(
-            "steady_state: sigma_n and t_update must be > 0; check the filter config"
-        )
+        raise ConfigError("steady_state: sigma_n and t_update must be > 0; check the filter config")
     s_e = se / sn
     s_u = t**1.5 * su / sn
     s_v = np.sqrt(t) * sv / sn
