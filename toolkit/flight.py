@@ -49,7 +49,6 @@ class SskfOnboard:
         meas_euler_BL_rad: NDArray[np.float64],
         meas_C_LI: NDArray[np.float64],
     ):
-        from toolkit.estimators import _kernels as K
         from toolkit.estimators.lpf import lowpass
         from toolkit.estimators.sskf import run_sskf
         from toolkit.sim.onboard import OnboardEstimate
@@ -63,9 +62,8 @@ class SskfOnboard:
             init_C_LI=np.asarray(C_LI_now, dtype=float),
         )
         out, self._state = run_sskf(inputs, self.cfg, self._state)
-        fs = self._state.floats
         # the filter's DCM is its state: reading it avoids a quaternion round trip per tick
-        C_BI = fs[K.F_C : K.F_C + 9].reshape(3, 3)
+        C_BI = self._state.C_BI
         C_BL = C_BI @ np.asarray(C_LI_now).T
         if len(out.t_ns):
             rate = out.rate_BI_B_rad_s
@@ -91,7 +89,7 @@ class SskfOnboard:
         return OnboardEstimate(
             q_BI=q_BI,
             euler_BL_rad=euler,
-            bias_B_rad_s=fs[K.F_B : K.F_B + 3].copy(),
+            bias_B_rad_s=self._state.bias_B_rad_s,
             omega_BI_B_rad_s=self._last_rate,
         )
 

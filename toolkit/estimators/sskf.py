@@ -81,6 +81,16 @@ class SskfState:
         """True once an attitude measurement initialised the estimate."""
         return int(self.ints[K.I_FLAG]) == 2
 
+    @property
+    def C_BI(self) -> F64:
+        """Current attitude estimate ``C_BI`` (3, 3), a copy."""
+        return self.floats[K.F_C : K.F_C + 9].reshape(3, 3).copy()
+
+    @property
+    def bias_B_rad_s(self) -> F64:
+        """Current gyro-bias estimate (3,) rad/s, a copy."""
+        return self.floats[K.F_B : K.F_B + 3].copy()
+
 
 def sskf_params(cfg: FilterConfig) -> tuple[np.ndarray, np.ndarray, SteadyState]:
     """Parameter vectors of the kernel and the closed-form steady state of the three axes."""

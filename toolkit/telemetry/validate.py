@@ -150,9 +150,15 @@ def clean_channel(
     notes = list(cd.notes)
     if gaps:
         longest = max(gaps, key=lambda g: g[1] - g[0])
+        # the sun sensor is silent in eclipse by design: say so rather than flag it as damage
+        why = (
+            " (expected: the sun sensor is silent in eclipse or outage)"
+            if topic == S.SUN.topic
+            else ""
+        )
         issues.append(
             f"{topic}: {len(gaps)} gap(s) > {GAP_FACTOR:g} x nominal period {_fmt_s(period or 0)} "
-            f"(longest {_fmt_s(longest[1] - longest[0])} after t={_fmt_s(longest[0])})"
+            f"(longest {_fmt_s(longest[1] - longest[0])} after t={_fmt_s(longest[0])}){why}"
         )
         for a, b in gaps[:MAX_GAP_NOTES]:
             notes.append(

@@ -73,7 +73,7 @@ def steady_state_range(
 
     A replay starts a few degrees off and converges to about 0.01 deg, so an
     auto-scaled plot shows only the transient. The range is
-    ±max(4 sigma, 1.2 |error|_99.9%) over the steady-state window (the second
+    ±max(4 median sigma, 1.2 |error|_99.9%) over the steady-state window (the second
     half of the run when the window is unknown), both filters together, in the
     logged unit (deg, or deg/h with ``bias``); the transient leaves the plot at
     the top and bottom, and zooming out shows it. None if nothing to go on.
@@ -94,7 +94,8 @@ def steady_state_range(
         sigma = (f.sigma_bias_rad_s if bias else f.sigma_att_rad)[win, axis] / scale
         sigma = sigma[np.isfinite(sigma)]
         if len(sigma):
-            sig_hi = max(sig_hi, float(np.max(sigma)))
+            # the typical sigma: a dropout's growing sigma (eclipse yaw) must not flatten the view
+            sig_hi = max(sig_hi, float(np.median(sigma)))
         err = f.err_bias_rad_s if bias else f.err_att_rad
         if err is not None:
             e = np.abs(err[win, axis]) / scale
