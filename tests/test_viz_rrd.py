@@ -347,6 +347,9 @@ def test_steady_state_range_covers_sigma_and_errors():
     for f in products.filters:
         t = f.t_ns / NS_PER_S
         w = (t >= t0) & (t <= t1)
-        assert hi >= 4 * (f.sigma_att_rad[w, 0] / DEG).max()
+        # 4 x the typical (median) sigma: a dropout's growing sigma must not flatten the view
+        assert hi >= 4 * np.median(f.sigma_att_rad[w, 0] / DEG)
+        if f.err_att_rad is not None:
+            assert hi >= np.quantile(np.abs(f.err_att_rad[w, 0]) / DEG, 0.999)
     # it zooms: far below the initial transient
     assert hi < 0.2 * (products.filters[0].sigma_att_rad[0, 0] / DEG)
