@@ -170,19 +170,19 @@ def test_montecarlo_cli_writes_parquet_and_rrd(tmp_path, short):
 @needs_filters
 @pytest.mark.slow
 def test_ensemble_rms_matches_reported_sigma_one_orbit():
-    """Seeded campaign of one-orbit runs: pooled steady-state RMS error within tolerance of sigma.
+    """Issue 5: 100 seeded one-orbit runs; ensemble RMS per axis within 10 % of the reported sigma.
 
-    The README's 100-run figure comes from `toolkit montecarlo --runs 100` (docs_analyses.md);
-    CI runs 24 runs. Attitude errors decorrelate over ~T_up / (1 - zeta^-2) ~ 100-300 s, so
-    24 runs x ~4,000 s steady state give ~300-900 independent samples per axis: the RMS
-    estimate spreads by ~3-4 % (1 sigma); the tolerance is 15 % for 24 runs (10 % at 100).
+    Attitude errors decorrelate over ~T_up / (1 - zeta^-2) ~ 100-400 s, so 100
+    runs x ~4,000 s of steady state give thousands of independent samples per
+    axis: the pooled RMS estimate spreads by ~1-2 % (1 sigma), well inside 10 %.
+    About 20 s on 2 cores.
     """
     s = load_scenario("paper", scenario={"duration_s": 5700.0})
     t0 = time.perf_counter()
-    res = run_campaign(s, 24, base_seed=2024)
+    res = run_campaign(s, 100, base_seed=2024)
     wall = time.perf_counter() - t0
     for f in ("sskf", "ekf"):
         for ax, v in res.pooled(f).items():
             assert math.isfinite(v["ratio"]), (f, ax)
-            assert v["ratio"] == pytest.approx(1.0, abs=0.15), (f, ax, v)
-    print(f"24 one-orbit runs: {wall:.1f} s wall")
+            assert v["ratio"] == pytest.approx(1.0, abs=0.10), (f, ax, v)
+    print(f"100 one-orbit runs: {wall:.1f} s wall")
