@@ -79,12 +79,16 @@ def test_same_inputs_for_both_filters(short_recording: Path) -> None:
     gyro = data.channels[schema.GYRO.topic]
     assert np.array_equal(inp.gyro_dtheta_B_rad, gyro.values)
     # yaw comes from the sun sensor, roll/pitch from the horizon sensor, at the same epochs here
-    assert np.array_equal(inp.meas_euler_BL_rad[:, 2], data.channels[schema.SUN.topic].col("yaw_rad"))
+    assert np.array_equal(
+        inp.meas_euler_BL_rad[:, 2], data.channels[schema.SUN.topic].col("yaw_rad")
+    )
 
 
 def test_replay_equals_flight(tmp_path: Path) -> None:
     """Closing the loop with the SSKF and replaying the recording gives the logged estimate."""
-    s = load_scenario("paper", scenario={"duration_s": 600.0, "seed": 3}, estimator={"onboard": "sskf"})
+    s = load_scenario(
+        "paper", scenario={"duration_s": 600.0, "seed": 3}, estimator={"onboard": "sskf"}
+    )
     p = tmp_path / "flight.mcap"
     simulate_recording(s, p)
     data = read_recording(p)

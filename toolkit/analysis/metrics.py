@@ -6,7 +6,7 @@ reports per filter (keys ``rms_error_deg``, ``sigma_deg``, ``within_1sigma``,
 ``nis_mean``, ``rejected_measurements``), over a steady-state window found
 from the data (:func:`toolkit.analysis.consistency.steady_state_window`)
 unless one is given. The remaining functions are the measurements behind
-``docs_analyses.md``: eclipse intervals and recovery, the control torque's
+the README's paper-vs-toolkit table: eclipse intervals and recovery, the control torque's
 high-frequency content, transient times.
 
 Inputs are arrays in SI (rad, rad/s, s); outputs in the unit their key names.

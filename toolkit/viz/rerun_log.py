@@ -1,4 +1,4 @@
-"""Write a replay's products to a Rerun ``.rrd`` (the entity tree is in ENTITIES.md).
+"""Write a replay's products to a Rerun ``.rrd`` (the entity tree is documented in README.md).
 
 Everything is logged on the ``sim_time`` timeline as durations (int64 ns since
 the scenario epoch), bulk data with ``send_columns`` and styling with static
