@@ -137,3 +137,31 @@ def test_paper_scenario_meets_requirement_and_sigma() -> None:
     for name, v in sq.items():
         pooled_deg = np.sqrt(np.mean(v, axis=0)) / DEG
         assert np.all(pooled_deg < 0.01), (name, pooled_deg)
+
+
+def test_truncated_recording_replays_what_is_left_and_exits_3(
+    short_recording: Path, tmp_path: Path
+) -> None:
+    """Cut at 60 %: the recovered prefix replays, exit 3, the summary says what was lost."""
+    from toolkit.cli import main
+
+    raw = short_recording.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(raw[: int(0.6 * len(raw))])
+    before = cut.read_bytes()
+    js = tmp_path / "cut.json"
+    rc = main(
+        ["replay", str(cut), "-o", str(tmp_path / "cut.rrd"), "--summary-json", str(js), "-q"]
+    )
+    assert rc == 3
+    assert cut.read_bytes() == before  # the input is never modified
+    s = json.loads(js.read_text())
+    inp = s["input"]
+    assert inp["damaged"] is True and inp["lost_bytes"] > 0 and inp["damage"]
+    assert inp["lost_messages_exact"] is False
+    intact = read_recording(short_recording).report.messages_per_topic
+    got = inp["messages_per_topic"]
+    assert 0 < got[schema.GYRO.topic] < intact[schema.GYRO.topic]
+    # what was recovered is a prefix of the run, replayed up to the damage
+    assert s["duration_s"] < 0.7 * 1500.0
+    assert (tmp_path / "cut.rrd").stat().st_size > 0

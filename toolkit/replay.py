@@ -390,6 +390,11 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
             "messages": int(data.total_messages),
             "messages_per_topic": dict(report.messages_per_topic),
             "lost_messages": lost,
+            "lost_messages_exact": bool(report.counts_exact),
+            "lost_bytes": int(report.lost_bytes),
+            "lost_time_span_s": [t * 1e-9 for t in report.lost_time_span_ns]
+            if report.lost_time_span_ns
+            else None,
             "dropped_per_topic": {k: dict(v) for k, v in report.dropped_per_topic.items()},
             "damaged": bool(report.damaged),
             "damage": list(report.damage),
@@ -774,9 +779,14 @@ def print_summary(result: ReplayResult) -> None:
         )
     inp = s["input"]
     if inp["damaged"] or inp["lost_messages"] or inp["issues"]:
-        c.print(
-            f"[yellow]input: {inp['lost_messages']:,} messages lost; damaged: {inp['damaged']}[/]"
+        n = inp["lost_messages"]
+        lost = (
+            f"{n:,}"
+            if inp["lost_messages_exact"]
+            else f"at least {n:,} (the damage hides the rest)"
         )
+        extra = f", {inp['lost_bytes']:,} bytes unreadable" if inp["lost_bytes"] else ""
+        c.print(f"[yellow]input: {lost} messages lost{extra}; damaged: {inp['damaged']}[/]")
         for line in inp["damage"] + inp["issues"]:
             c.print(f"  [yellow]- {line}[/]")
     if result.rrd_path is not None:

@@ -76,6 +76,8 @@ class ReadReport:
     issues: list[str] = field(default_factory=list)
     gaps: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
     unknown_topics: dict[str, int] = field(default_factory=dict)
+    #: False when damage hid how many messages were lost (no intact summary statistics)
+    counts_exact: bool = True
 
 
 @dataclass
@@ -927,6 +929,7 @@ def _finish(r: _Reader, validate: bool) -> RecordingData:
     if validate:
         sigma_n = fc.sigma_n if fc is not None else None
         rep.issues.extend(V.unit_warnings(channels, t_gyro_s=t_gyro_s, sigma_n=sigma_n))
+    rep.counts_exact = (not rep.damaged) or r.stats_counts is not None
     if r.lost_spans:
         rep.lost_time_span_ns = (min(s for s, _ in r.lost_spans), max(e for _, e in r.lost_spans))
     return RecordingData(
