@@ -10,7 +10,6 @@ study ran them. Written to a temporary file and renamed.
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from toolkit import DEG
-from toolkit.errors import ToolkitError
+from toolkit.viz.rrd_file import rrd_recording
 
 AXES: tuple[str, str, str] = ("roll", "pitch", "yaw")
 TIMELINE = "t_update"
@@ -82,19 +81,7 @@ def write_covariance_rrd(
     ``/bias/{axis}/sigma_bias_post``; ``/design_point`` a text note.
     """
     path = Path(path)
-    if not path.parent.exists():
-        raise ToolkitError(
-            f"{path}: directory {path.parent} does not exist; create it or choose another --rrd"
-        )
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    rec = rr.RecordingStream("toolkit", recording_id="toolkit-covariance", send_properties=False)
-    try:
-        try:
-            rec.save(tmp)
-        except Exception as err:  # the SDK reports an unwritable path as a generic error
-            raise ToolkitError(
-                f"{path}: cannot write ({err}); check the directory's permissions"
-            ) from err
+    with rrd_recording(path, "toolkit-covariance") as rec:
         rec.send_blueprint(blueprint(), make_active=True, make_default=True)
         for ax in AXES:
             g = df.filter(pl.col("axis") == ax).sort("t_update_s")
@@ -136,12 +123,3 @@ def write_covariance_rrd(
             else "no requirement given"
         )
         rec.log("/design_point", rr.TextDocument(note), static=True)
-        rec.flush()
-        rec.disconnect()  # finalizes the file sink (writes the footer)
-        if not tmp.exists():
-            raise ToolkitError(
-                f"{path}: the Rerun SDK wrote nothing; check free disk space and permissions"
-            )
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)

@@ -9,7 +9,6 @@ on top of each other after the transient. Written to a temporary file and rename
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +17,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from toolkit import DEG, NS_PER_S
-from toolkit.errors import ToolkitError
+from toolkit.viz.rrd_file import rrd_recording
 
 AXES: tuple[str, str, str] = ("roll", "pitch", "yaw")
 TIMELINE = "sim_time"
@@ -40,20 +39,8 @@ def _view(name: str, origin: str) -> rrb.TimeSeriesView:
 def write_montecarlo_rrd(ensemble: pl.DataFrame, path: Path, *, title: str = "") -> None:
     """Write the campaign's ensemble table (``CampaignResult.ensemble``) to ``path`` (.rrd)."""
     path = Path(path)
-    if not path.parent.exists():
-        raise ToolkitError(
-            f"{path}: directory {path.parent} does not exist; create it or choose another --rrd"
-        )
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    rec = rr.RecordingStream("toolkit", recording_id="toolkit-montecarlo", send_properties=False)
     filters = list(dict.fromkeys(ensemble["filter"].to_list()))
-    try:
-        try:
-            rec.save(tmp)
-        except Exception as err:  # the SDK reports an unwritable path as a generic error
-            raise ToolkitError(
-                f"{path}: cannot write ({err}); check the directory's permissions"
-            ) from err
+    with rrd_recording(path, "toolkit-montecarlo") as rec:
         bp = rrb.Blueprint(
             rrb.Tabs(
                 *(
@@ -90,12 +77,3 @@ def write_montecarlo_rrd(ensemble: pl.DataFrame, path: Path, *, title: str = "")
                         indexes=idx,
                         columns=rr.Scalars.columns(scalars=g[col].to_numpy() / DEG),
                     )
-        rec.flush()
-        rec.disconnect()  # finalizes the file sink (writes the footer)
-        if not tmp.exists():
-            raise ToolkitError(
-                f"{path}: the Rerun SDK wrote nothing; check free disk space and permissions"
-            )
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)

@@ -42,10 +42,9 @@ import numpy as np
 import rerun as rr
 
 from toolkit import DEG, HOUR, NS_PER_S, __version__
-from toolkit.atomic import atomic_path
-from toolkit.errors import ToolkitError
 from toolkit.viz.blueprint import AXES, build_blueprint
 from toolkit.viz.products import FilterProducts, ReplayProducts
+from toolkit.viz.rrd_file import rrd_recording
 
 #: series longer than this are candidates for min/max decimation
 DECIMATE_ABOVE_ROWS: int = 20_000
@@ -674,22 +673,6 @@ def write_replay_rrd(path: Path, products: ReplayProducts) -> None:
     (``toolkit.atomic``), so a crash never leaves a half-written file under the
     final name. Raises ToolkitError (one line) when ``path`` cannot be written.
     """
-    path = Path(path)
-    rec = rr.RecordingStream(
-        "toolkit",
-        recording_id=recording_id_for(products),
-        send_properties=False,  # the default properties carry the wall-clock start time
-    )
-    with atomic_path(path) as tmp:
-        try:
-            rec.save(tmp)
-        except Exception as err:  # the SDK reports an unwritable path as a generic error
-            raise ToolkitError(
-                f"{path}: cannot write ({err}); check the directory's permissions"
-            ) from err
+    with rrd_recording(Path(path), recording_id_for(products)) as rec:
         rec.send_blueprint(build_blueprint(products), make_active=True, make_default=True)
         _Writer(rec, products).run()
-        rec.flush()
-        rec.disconnect()  # finalizes the file sink (writes the footer) before the rename
-        if tmp.stat().st_size == 0:
-            raise ToolkitError(f"{path}: the Rerun SDK wrote nothing; check free disk space")
