@@ -190,10 +190,15 @@ def test_errors_tab_shows_error_with_band_first(tmp_path, chromium_page):
     assert looks_right(j), f"the first view does not show both error lines on their band: {j}"
 
 
-def test_demo_recording_renders(chromium_page):
+def test_demo_recording_renders(chromium_page, tmp_path_factory):
+    """`toolkit view --web` on the demo's .rrd (``recordings/demo.rrd``, or a short demo made here)."""
     demo = REPO / "recordings" / "demo.rrd"
     if not demo.exists():
-        pytest.skip("recordings/demo.rrd not present (run `toolkit demo`)")
+        from toolkit.replay import run_demo
+
+        out = tmp_path_factory.mktemp("demo")
+        assert run_demo(out_dir=out, duration_s=3000.0, progress=False) == 0
+        demo = out / "demo.rrd"
     proc, url = _serve(demo)
     try:
         j = _render_and_judge(chromium_page, url, SCREENSHOT_DIR / "toolkit_browser_demo.png")
