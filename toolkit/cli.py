@@ -54,7 +54,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from toolkit.replay import run_demo
+    from toolkit.demo import run_demo
 
     return run_demo(
         out_dir=Path(args.out_dir),

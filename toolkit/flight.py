@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from toolkit import rotations as rot
 from toolkit.config import FilterConfig, Scenario, filter_config
 from toolkit.estimators.types import FilterInputs
+from toolkit.sim.onboard import OnboardEstimate
 
 
 class SskfOnboard:
@@ -48,10 +49,9 @@ class SskfOnboard:
         meas_t_ns: NDArray[np.int64],
         meas_euler_BL_rad: NDArray[np.float64],
         meas_C_LI: NDArray[np.float64],
-    ):
+    ) -> OnboardEstimate:
         from toolkit.estimators.lpf import lowpass
         from toolkit.estimators.sskf import run_sskf
-        from toolkit.sim.onboard import OnboardEstimate
 
         inputs = FilterInputs(
             gyro_t_ns=np.asarray(gyro_t_ns, dtype=np.int64),
@@ -94,7 +94,7 @@ class SskfOnboard:
         )
 
 
-def make_onboard(scenario: Scenario):
+def make_onboard(scenario: Scenario) -> SskfOnboard | None:
     """The on-board estimator the scenario asks for (``None`` = the simulator's ideal one)."""
     if scenario.estimator.onboard == "ideal":
         return None

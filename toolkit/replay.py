@@ -11,7 +11,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import polars as pl
@@ -19,196 +19,21 @@ from numpy.typing import NDArray
 
 from toolkit import DEG, NS_PER_S, __version__, atomic
 from toolkit import rotations as rot
+from toolkit.analysis.evaluation import FilterEvaluation, evaluate_filter, sample_index
 from toolkit.config import FilterConfig, filter_config, scenario_from_toml
 from toolkit.errors import EXIT_DAMAGED, EXIT_OK, ConfigError, InputError
 from toolkit.estimators.types import FilterInputs, FilterOutput
+from toolkit.inputs import filter_inputs_from_channels
+from toolkit.report import print_summary, summary_markdown
 from toolkit.telemetry import schema
 from toolkit.telemetry.schema import ChannelData
+
+if TYPE_CHECKING:  # viz is an edge: imported lazily where the .rrd is written
+    from toolkit.viz.products import ReplayProducts
 
 AXES = ("roll", "pitch", "yaw")
 FILTER_LABELS = {"sskf": "Steady-state KF", "ekf": "EKF"}
 REQUIRED = (schema.GYRO.topic, schema.HORIZON.topic, schema.NAVIGATION.topic)
-
-
-# --- sensors -> filter inputs ---------------------------------------------------------------
-
-
-def _interp_nav_C_LI(
-    nav: ChannelData, t_ns: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """LVLH ``C_LI`` at ``t_ns`` from navigation samples.
-
-    Exact where a navigation sample has the same time; otherwise cubic Hermite
-    interpolation of r with v as its derivative (and linear v), which keeps a
-    1 Hz circular-orbit solution to well under a micro-radian. Times outside
-    the navigation span are flagged ``False`` (not extrapolated).
-    """
-    tn = nav.t_ns
-    r = nav.cols("r_x_m", "r_y_m", "r_z_m")
-    v = nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")
-    ok = (t_ns >= tn[0]) & (t_ns <= tn[-1])
-    idx = np.searchsorted(tn, t_ns)
-    exact = (idx < len(tn)) & (tn[np.minimum(idx, len(tn) - 1)] == t_ns)
-    r_out = np.empty((len(t_ns), 3))
-    v_out = np.empty((len(t_ns), 3))
-    j = np.minimum(idx, len(tn) - 1)
-    r_out[exact], v_out[exact] = r[j[exact]], v[j[exact]]
-    need = ok & ~exact
-    if need.any():
-        i1 = np.clip(idx[need], 1, len(tn) - 1)
-        i0 = i1 - 1
-        h = (tn[i1] - tn[i0]) * 1e-9
-        s = ((t_ns[need] - tn[i0]) * 1e-9 / h)[:, None]
-        h = h[:, None]
-        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
-        r_out[need] = h00 * r[i0] + h10 * h * v[i0] + h01 * r[i1] + h11 * h * v[i1]
-        v_out[need] = (1 - s) * v[i0] + s * v[i1]
-    c = np.full((len(t_ns), 3, 3), np.nan)
-    if ok.any():
-        c[ok] = rot.lvlh_dcm(r_out[ok], v_out[ok])
-    return c, ok
-
-
-def filter_inputs_from_channels(
-    channels: Mapping[str, ChannelData], *, notes: list[str] | None = None
-) -> FilterInputs:
-    """Build the filters' inputs from the sensor and navigation channels only.
-
-    Measurement epochs are the union of horizon- and sun-sensor times; an axis
-    without a sample at an epoch is NaN (yaw in eclipse). Epochs outside the
-    navigation span are dropped and counted in ``notes``.
-    """
-    notes = notes if notes is not None else []
-    gyro = channels[schema.GYRO.topic]
-    hor = channels[schema.HORIZON.topic]
-    nav = channels[schema.NAVIGATION.topic]
-    sun = channels.get(schema.SUN.topic)
-    t_sun = sun.t_ns if sun is not None else np.zeros(0, dtype=np.int64)
-    t_meas = np.union1d(hor.t_ns, t_sun)
-    euler = np.full((len(t_meas), 3), np.nan)
-    ih = np.searchsorted(t_meas, hor.t_ns)
-    euler[ih, 0] = hor.col("roll_rad")
-    euler[ih, 1] = hor.col("pitch_rad")
-    if sun is not None and len(sun):
-        euler[np.searchsorted(t_meas, sun.t_ns), 2] = sun.col("yaw_rad")
-    c_li, ok = _interp_nav_C_LI(nav, t_meas)
-    if not ok.all():
-        notes.append(
-            f"{int((~ok).sum())} attitude-sensor epochs outside the navigation span were not used"
-        )
-    if len(nav) == 0:
-        raise InputError(
-            f"channel {schema.NAVIGATION.topic} has no samples; replay needs navigation"
-        )
-    init = rot.lvlh_dcm(
-        nav.cols("r_x_m", "r_y_m", "r_z_m")[0], nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")[0]
-    )
-    return FilterInputs(
-        gyro_t_ns=gyro.t_ns,
-        gyro_dtheta_B_rad=gyro.cols("dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad"),
-        meas_t_ns=t_meas[ok],
-        meas_euler_BL_rad=euler[ok],
-        meas_C_LI=c_li[ok],
-        init_C_LI=init,
-    )
-
-
-# --- scoring against truth ----------------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class FilterEvaluation:
-    """A filter's output sampled on the evaluation grid (truth times, or sensor times without truth).
-
-    t_ns (T,); sigma_att_rad, sigma_bias_rad_s, bias_B_rad_s, est_euler_BL_rad (T,3);
-    err_att_rad (T,3) body-frame small-angle error (roll, pitch, yaw axes),
-    err_angle_rad (T,), err_bias_rad_s (T,3) - None without truth;
-    nees_t_ns (K,), nees (K,) 6-dof [attitude, bias] and nees_att (K,) 3-dof at sensor epochs
-    with truth.
-    """
-
-    name: str
-    t_ns: NDArray[np.int64]
-    sigma_att_rad: NDArray[np.float64]
-    sigma_bias_rad_s: NDArray[np.float64]
-    bias_B_rad_s: NDArray[np.float64]
-    q_BI: NDArray[np.float64]
-    est_euler_BL_rad: NDArray[np.float64]
-    err_att_rad: NDArray[np.float64] | None
-    err_angle_rad: NDArray[np.float64] | None
-    err_bias_rad_s: NDArray[np.float64] | None
-    nees_t_ns: NDArray[np.int64] | None
-    nees: NDArray[np.float64] | None
-    nees_att: NDArray[np.float64] | None
-
-
-def _sample_index(t_out: NDArray[np.int64], t_at: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Index of the latest output at or before each time (-1 where none)."""
-    return np.searchsorted(t_out, t_at, side="right") - 1
-
-
-def evaluate_filter(
-    out: FilterOutput,
-    channels: Mapping[str, ChannelData],
-    inputs: FilterInputs,
-) -> FilterEvaluation:
-    """Sample a filter's output at the truth times (or sensor epochs) and score it against truth."""
-    truth = channels.get(schema.TRUTH.topic)
-    has_truth = truth is not None and len(truth) > 0
-    t_eval = truth.t_ns if has_truth else inputs.meas_t_ns
-    idx = _sample_index(out.t_ns, t_eval)
-    keep = idx >= 0
-    t_eval, idx = t_eval[keep], idx[keep]
-    q_est = out.q_BI[idx]
-    c_est = rot.quat_to_dcm(q_est)
-    nav = channels[schema.NAVIGATION.topic]
-    c_li, ok_nav = _interp_nav_C_LI(nav, t_eval)
-    est_euler = np.full((len(t_eval), 3), np.nan)
-    if ok_nav.any():
-        est_euler[ok_nav] = rot.dcm_to_euler321(c_est[ok_nav] @ np.swapaxes(c_li[ok_nav], -1, -2))
-    err_att = err_angle = err_bias = nees_t = nees6 = nees3 = None
-    if has_truth:
-        tq = truth.cols("q_BI_x", "q_BI_y", "q_BI_z", "q_BI_w")[keep]
-        c_true = rot.quat_to_dcm(tq)
-        err_att = rot.attitude_error_B(c_est, c_true)
-        err_angle = np.linalg.norm(err_att, axis=1)
-        err_bias = (
-            out.bias_B_rad_s[idx]
-            - truth.cols("gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s")[keep]
-        )
-        # NEES at sensor epochs that have truth, against the filter's covariance after the epoch
-        common, i_meas, i_truth = np.intersect1d(inputs.meas_t_ns, t_eval, return_indices=True)
-        if len(common):
-            x = np.concatenate([err_att[i_truth], err_bias[i_truth]], axis=1)
-            cov = out.cov_post[i_meas]
-            good = np.all(np.isfinite(cov.reshape(len(cov), -1)), axis=1)
-            nees6 = np.full(len(common), np.nan)
-            nees3 = np.full(len(common), np.nan)
-            if good.any():
-                nees6[good] = np.einsum(
-                    "ni,ni->n", x[good], np.linalg.solve(cov[good], x[good][..., None])[..., 0]
-                )
-                xa = x[good, :3]
-                nees3[good] = np.einsum(
-                    "ni,ni->n", xa, np.linalg.solve(cov[good][:, :3, :3], xa[..., None])[..., 0]
-                )
-            nees_t = common
-    return FilterEvaluation(
-        name=out.name,
-        t_ns=t_eval,
-        sigma_att_rad=out.sigma_att_rad[idx],
-        sigma_bias_rad_s=out.sigma_bias_rad_s[idx],
-        bias_B_rad_s=out.bias_B_rad_s[idx],
-        q_BI=q_est,
-        est_euler_BL_rad=est_euler,
-        err_att_rad=err_att,
-        err_angle_rad=err_angle,
-        err_bias_rad_s=err_bias,
-        nees_t_ns=nees_t,
-        nees=nees6,
-        nees_att=nees3,
-    )
 
 
 # --- replay -------------------------------------------------------------------------------------
@@ -287,7 +112,7 @@ def _eclipse_mask(
 ) -> NDArray[np.bool_]:
     truth = channels.get(schema.TRUTH.topic)
     if truth is not None and len(truth):
-        i = np.clip(_sample_index(truth.t_ns, t_ns), 0, len(truth) - 1)
+        i = np.clip(sample_index(truth.t_ns, t_ns), 0, len(truth) - 1)
         return truth.col("in_eclipse")[i] > 0.5
     sun = channels.get(schema.SUN.topic)
     hor = channels[schema.HORIZON.topic]
@@ -570,7 +395,7 @@ def _atomic_text(text: str, path: Path) -> None:
 # --- products for the Rerun recording ---------------------------------------------------------
 
 
-def build_products(result: ReplayResult, data: Any):
+def build_products(result: ReplayResult, data: Any) -> ReplayProducts:
     """Everything the .rrd shows, as arrays (see toolkit.viz.products)."""
     from toolkit.analysis import consistency
     from toolkit.viz.products import FilterProducts, ReplayProducts
@@ -622,7 +447,7 @@ def build_products(result: ReplayResult, data: Any):
     has_truth = truth is not None and len(truth) > 0
     meas_err = None
     if has_truth:
-        i = _sample_index(truth.t_ns, inputs.meas_t_ns)
+        i = sample_index(truth.t_ns, inputs.meas_t_ns)
         exact = (i >= 0) & (truth.t_ns[np.maximum(i, 0)] == inputs.meas_t_ns)
         true_euler = truth.cols("roll_rad", "pitch_rad", "yaw_rad")[np.maximum(i, 0)]
         meas_err = np.where(exact[:, None], _wrap(inputs.meas_euler_BL_rad - true_euler), np.nan)
@@ -685,166 +510,21 @@ def _wrap(a: NDArray[np.float64]) -> NDArray[np.float64]:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-# --- human-readable summary ------------------------------------------------------------------------
+def run_demo(*args: Any, **kwargs: Any) -> int:
+    """See :func:`toolkit.demo.run_demo` (kept here for callers of the earlier layout)."""
+    from toolkit.demo import run_demo as _run_demo
+
+    return _run_demo(*args, **kwargs)
 
 
-def summary_rows(summary: Mapping[str, Any]) -> list[list[str]]:
-    rows = []
-    for n, f in summary["filters"].items():
-        for ax in AXES:
-            rms = f.get("rms_error_deg", {}) or {}
-            rows.append(
-                [
-                    n.upper(),
-                    ax,
-                    _fmt(rms.get(ax)),
-                    _fmt(f["sigma_deg"][ax]),
-                    _fmt_ratio(rms.get(ax), f["sigma_deg"][ax]),
-                    _pct(f.get("within_1sigma", {}) and f["within_1sigma"].get(ax)),
-                    _pct(f.get("within_3sigma", {}) and f["within_3sigma"].get(ax)),
-                ]
-            )
-    return rows
-
-
-def _fmt(x: float | None) -> str:
-    return "-" if x is None else f"{x:.5f}"
-
-
-def _fmt_ratio(a: float | None, b: float | None) -> str:
-    return "-" if a is None or not b else f"{a / b:.2f}"
-
-
-def _pct(x: float | None) -> str:
-    return "-" if x is None or x == {} else f"{100 * x:.0f} %"
-
-
-HEADER = [
-    "filter",
-    "axis",
-    "RMS error (deg)",
-    "reported 1σ (deg)",
-    "RMS/σ",
-    "within 1σ",
-    "within 3σ",
+__all__ = [
+    "FilterEvaluation",
+    "ReplayOptions",
+    "ReplayResult",
+    "build_products",
+    "evaluate_filter",
+    "filter_inputs_from_channels",
+    "print_summary",
+    "replay_recording",
+    "run_filters",
 ]
-
-
-def summary_markdown(summary: Mapping[str, Any]) -> str:
-    w = summary["steady_state_window_s"]
-    lines = [
-        f"# Replay of {Path(summary['recording']).name}",
-        "",
-        f"Steady-state window {w[0]:.0f}–{w[1]:.0f} s (found from the data); T_up = {summary['t_update_s']:g} s; "
-        f"truth: {'yes' if summary['truth'] else 'no'}.",
-        "",
-        "| " + " | ".join(HEADER) + " |",
-        "|" + "---|" * len(HEADER),
-    ]
-    lines += ["| " + " | ".join(r) + " |" for r in summary_rows(summary)]
-    lines.append("")
-    for n, f in summary["filters"].items():
-        lines.append(
-            f"- {f.get('label', n)}: mean NEES {_fmt(f.get('nees_mean'))}, mean NIS {_fmt(f.get('nis_mean'))}, "
-            f"rejected measurements {f.get('rejected_measurements', 0)}"
-        )
-    inp = summary["input"]
-    lines.append(
-        f"- input: {inp['messages']:,} messages, {inp['lost_messages']:,} lost, damaged: {inp['damaged']}"
-    )
-    return "\n".join(lines)
-
-
-def print_summary(result: ReplayResult) -> None:
-    """The readable table on stdout."""
-    from rich.console import Console
-    from rich.table import Table
-
-    s = result.summary
-    c = Console()
-    w = s["steady_state_window_s"]
-    t = Table(
-        title=f"{result.path.name}: steady state {w[0]:.0f}–{w[1]:.0f} s, T_up {s['t_update_s']:g} s",
-        show_edge=False,
-    )
-    for h in HEADER:
-        t.add_column(h, justify="right" if "(" in h or "σ" in h else "left")
-    for r in summary_rows(s):
-        t.add_row(*r)
-    c.print(t)
-    for n, f in s["filters"].items():
-        c.print(
-            f"{f.get('label', n)}: mean NEES {_fmt(f.get('nees_mean'))}  mean NIS {_fmt(f.get('nis_mean'))}  "
-            f"rejected {f.get('rejected_measurements', 0)}"
-        )
-    inp = s["input"]
-    if inp["damaged"] or inp["lost_messages"] or inp["issues"]:
-        n = inp["lost_messages"]
-        lost = (
-            f"{n:,}"
-            if inp["lost_messages_exact"]
-            else f"at least {n:,} (the damage hides the rest)"
-        )
-        extra = f", {inp['lost_bytes']:,} bytes unreadable" if inp["lost_bytes"] else ""
-        c.print(f"[yellow]input: {lost} messages lost{extra}; damaged: {inp['damaged']}[/]")
-        for line in inp["damage"] + inp["issues"]:
-            c.print(f"  [yellow]- {line}[/]")
-    if result.rrd_path is not None:
-        c.print(f"wrote {result.rrd_path}  (view: toolkit view {result.rrd_path})")
-
-
-# --- demo ---------------------------------------------------------------------------------------------
-
-
-DEMO_ORBITS = 4
-DEMO_OUTAGE_ORBIT = 2.0  # the 1,800 s sun-sensor outage starts after two orbits
-
-
-def demo_scenario(duration_s: float | None = None, seed: int | None = None):
-    """The paper's scenario for the demo: four orbits, the 1,800 s eclipse case in the third."""
-    from toolkit.config import load_scenario
-
-    base = load_scenario("paper")
-    period = base.orbit.period_s
-    dur = float(duration_s) if duration_s is not None else math.ceil(DEMO_ORBITS * period)
-    t0 = DEMO_OUTAGE_ORBIT * period
-    outages = [[t0, t0 + 1800.0]] if t0 + 1800.0 < dur else []
-    over: dict[str, Any] = {"duration_s": dur, "name": "demo"}
-    if seed is not None:
-        over["seed"] = int(seed)
-    return load_scenario("paper", scenario=over, sun={"sun_sensor_outages_s": outages})
-
-
-def run_demo(
-    *,
-    out_dir: Path,
-    duration_s: float | None = None,
-    seed: int | None = None,
-    progress: bool = True,
-) -> int:
-    """Simulate the paper's scenario, replay it through both filters, write demo.mcap and demo.rrd."""
-    from rich.console import Console
-
-    from toolkit.flight import print_sim_summary, simulate_recording
-
-    out_dir = Path(out_dir)
-    scen = demo_scenario(duration_s, seed)
-    mcap_path = out_dir / "demo.mcap"
-    rrd_path = out_dir / "demo.rrd"
-    ss = simulate_recording(scen, mcap_path, progress=progress)
-    print_sim_summary(ss)
-    result = replay_recording(
-        mcap_path,
-        ReplayOptions(
-            rrd_path=rrd_path,
-            parquet_path=out_dir / "demo.parquet",
-            summary_json_path=out_dir / "demo.summary.json",
-            progress=progress,
-        ),
-    )
-    print_summary(result)
-    Console().print(
-        f"\nView it: [bold]toolkit view {rrd_path}[/] (add --web on a machine without a display, "
-        "then open the printed http://127.0.0.1 URL)"
-    )
-    return result.exit_code

@@ -199,10 +199,11 @@ def _rows(
 
 def run_one(scenario: Scenario, i: int, base_seed: int) -> RunResult:
     """Run ``i`` of a campaign: disperse, simulate, replay through SSKF and EKF, score."""
+    from toolkit.analysis.evaluation import evaluate_filter
     from toolkit.estimators.ekf import run_ekf
     from toolkit.estimators.sskf import run_sskf
     from toolkit.flight import make_onboard
-    from toolkit.replay import evaluate_filter, filter_inputs_from_channels
+    from toolkit.inputs import filter_inputs_from_channels
     from toolkit.sim.closed_loop import simulate
 
     t_wall = time.perf_counter()

@@ -1,0 +1,100 @@
+"""Recording channels -> the estimators' inputs (what a flight computer sees).
+
+The estimators see gyro increments, the attitude-sensor angles per axis as
+they arrive, and the LVLH frame from navigation at the sensor epochs. Nothing
+here looks at truth.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from toolkit import rotations as rot
+from toolkit.errors import InputError
+from toolkit.estimators.types import FilterInputs
+from toolkit.telemetry import schema
+from toolkit.telemetry.schema import ChannelData
+
+
+def lvlh_at(
+    nav: ChannelData, t_ns: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """LVLH ``C_LI`` at ``t_ns`` from navigation samples.
+
+    Exact where a navigation sample has the same time; otherwise cubic Hermite
+    interpolation of r with v as its derivative (and linear v), which keeps a
+    1 Hz circular-orbit solution to well under a micro-radian. Times outside
+    the navigation span are flagged ``False`` (not extrapolated).
+    """
+    tn = nav.t_ns
+    r = nav.cols("r_x_m", "r_y_m", "r_z_m")
+    v = nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")
+    ok = (t_ns >= tn[0]) & (t_ns <= tn[-1])
+    idx = np.searchsorted(tn, t_ns)
+    exact = (idx < len(tn)) & (tn[np.minimum(idx, len(tn) - 1)] == t_ns)
+    r_out = np.empty((len(t_ns), 3))
+    v_out = np.empty((len(t_ns), 3))
+    j = np.minimum(idx, len(tn) - 1)
+    r_out[exact], v_out[exact] = r[j[exact]], v[j[exact]]
+    need = ok & ~exact
+    if need.any():
+        i1 = np.clip(idx[need], 1, len(tn) - 1)
+        i0 = i1 - 1
+        h = (tn[i1] - tn[i0]) * 1e-9
+        s = ((t_ns[need] - tn[i0]) * 1e-9 / h)[:, None]
+        h = h[:, None]
+        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+        r_out[need] = h00 * r[i0] + h10 * h * v[i0] + h01 * r[i1] + h11 * h * v[i1]
+        v_out[need] = (1 - s) * v[i0] + s * v[i1]
+    c = np.full((len(t_ns), 3, 3), np.nan)
+    if ok.any():
+        c[ok] = rot.lvlh_dcm(r_out[ok], v_out[ok])
+    return c, ok
+
+
+def filter_inputs_from_channels(
+    channels: Mapping[str, ChannelData], *, notes: list[str] | None = None
+) -> FilterInputs:
+    """Build the filters' inputs from the sensor and navigation channels only.
+
+    Measurement epochs are the union of horizon- and sun-sensor times; an axis
+    without a sample at an epoch is NaN (yaw in eclipse). Epochs outside the
+    navigation span are dropped and counted in ``notes``.
+    """
+    notes = notes if notes is not None else []
+    gyro = channels[schema.GYRO.topic]
+    hor = channels[schema.HORIZON.topic]
+    nav = channels[schema.NAVIGATION.topic]
+    sun = channels.get(schema.SUN.topic)
+    t_sun = sun.t_ns if sun is not None else np.zeros(0, dtype=np.int64)
+    t_meas = np.union1d(hor.t_ns, t_sun)
+    euler = np.full((len(t_meas), 3), np.nan)
+    ih = np.searchsorted(t_meas, hor.t_ns)
+    euler[ih, 0] = hor.col("roll_rad")
+    euler[ih, 1] = hor.col("pitch_rad")
+    if sun is not None and len(sun):
+        euler[np.searchsorted(t_meas, sun.t_ns), 2] = sun.col("yaw_rad")
+    c_li, ok = lvlh_at(nav, t_meas)
+    if not ok.all():
+        notes.append(
+            f"{int((~ok).sum())} attitude-sensor epochs outside the navigation span were not used"
+        )
+    if len(nav) == 0:
+        raise InputError(
+            f"channel {schema.NAVIGATION.topic} has no samples; replay needs navigation"
+        )
+    init = rot.lvlh_dcm(
+        nav.cols("r_x_m", "r_y_m", "r_z_m")[0], nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")[0]
+    )
+    return FilterInputs(
+        gyro_t_ns=gyro.t_ns,
+        gyro_dtheta_B_rad=gyro.cols("dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad"),
+        meas_t_ns=t_meas[ok],
+        meas_euler_BL_rad=euler[ok],
+        meas_C_LI=c_li[ok],
+        init_C_LI=init,
+    )
