@@ -165,3 +165,43 @@ def test_truncated_recording_replays_what_is_left_and_exits_3(
     # what was recovered is a prefix of the run, replayed up to the damage
     assert s["duration_s"] < 0.7 * 1500.0
     assert (tmp_path / "cut.rrd").stat().st_size > 0
+
+
+def test_rrd_of_a_replay_holds_the_filter_arrays(short_recording: Path, tmp_path: Path) -> None:
+    """Issue 4: `rerun rrd verify` passes and the logged error and sigma equal the filter arrays."""
+    import subprocess
+
+    import rerun as rr
+
+    rrd = tmp_path / "r.rrd"
+    res = replay_recording(short_recording, ReplayOptions(rrd_path=rrd))
+    from toolkit.viz.view import rerun_executable
+
+    r = subprocess.run(
+        [str(rerun_executable()), "rrd", "verify", str(rrd)], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    got: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for chunk in rr.chunk.RrdReader(rrd).stream():
+        if chunk.is_static:
+            continue
+        rb = chunk.to_record_batch()
+        names = [
+            n for n in rb.schema.names if n != "sim_time" and not n.startswith("rerun.controls")
+        ]
+        t = rb.column("sim_time").cast("int64").to_numpy()
+        v = np.array(rb.column(names[0]).to_pylist(), dtype=float)
+        prev = got.get(chunk.entity_path)
+        got[chunk.entity_path] = (t, v) if prev is None else (np.r_[prev[0], t], np.r_[prev[1], v])
+    for name, e in res.evaluations.items():
+        for i, ax in enumerate(("roll", "pitch", "yaw")):
+            t, v = got[f"/att_error/{ax}/{name}/error_deg"]
+            order = np.argsort(t, kind="stable")
+            assert np.array_equal(t[order], e.t_ns)
+            assert np.allclose(v[order].ravel(), e.err_att_rad[:, i] / DEG, rtol=1e-12, atol=0)
+            t, v = got[f"/att_error/{ax}/{name}/sigma_deg"]
+            order = np.argsort(t, kind="stable")
+            # two series (+sigma, -sigma) per row
+            assert np.allclose(
+                v[order].reshape(len(t), -1)[:, 0], e.sigma_att_rad[:, i] / DEG, rtol=1e-12
+            )
