@@ -205,3 +205,24 @@ def test_rrd_of_a_replay_holds_the_filter_arrays(short_recording: Path, tmp_path
             assert np.allclose(
                 v[order].reshape(len(t), -1)[:, 0], e.sigma_att_rad[:, i] / DEG, rtol=1e-12
             )
+
+
+@pytest.mark.parametrize(
+    ("value", "needle"),
+    [("2.5", "whole multiple"), ("0", "positive"), ("nan", "positive"), ("-3", "positive")],
+)
+def test_t_update_flag_is_checked_against_the_sensors(
+    short_recording: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    value: str,
+    needle: str,
+) -> None:
+    from toolkit.cli import main
+
+    rc = main(
+        ["replay", str(short_recording), "-o", str(tmp_path / "x.rrd"), "--t-update", value, "-q"]
+    )
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--t-update" in err and needle in err and "\n" not in err
+    assert not (tmp_path / "x.rrd").exists()

@@ -64,8 +64,9 @@ class ReplayResult:
 
 
 def _resolve_filter_config(
-    data: Any, opts: ReplayOptions, path: Path, gyro: ChannelData
+    data: Any, opts: ReplayOptions, path: Path, inputs: FilterInputs, notes: list[str]
 ) -> FilterConfig:
+    """The filter settings: the recording's, with the user's overrides, checked against the data."""
     cfg = getattr(data, "filter_config", None)
     if cfg is None and data.scenario_toml:
         cfg = filter_config(scenario_from_toml(data.scenario_toml, f"{path} (scenario metadata)"))
@@ -76,10 +77,29 @@ def _resolve_filter_config(
         )
     over = dict(opts.filter_overrides)
     if opts.t_update_s is not None:
-        over["t_update_s"] = float(opts.t_update_s)
-    if len(gyro) > 1:
-        dt = float(np.median(np.diff(gyro.t_ns))) * 1e-9
+        t_up = float(opts.t_update_s)
+        if not (math.isfinite(t_up) and t_up > 0):
+            raise ConfigError(
+                f"--t-update must be a positive number of seconds, got {opts.t_update_s}"
+            )
+        if len(inputs.meas_t_ns) > 1:
+            # the constant gains assume a correction every T_up: it must fall on sensor epochs
+            t_att = float(np.median(np.diff(inputs.meas_t_ns))) * 1e-9
+            k = t_up / t_att
+            if abs(k - round(k)) > 1e-6 or round(k) < 1:
+                raise ConfigError(
+                    f"--t-update {t_up:g}: the attitude sensors in {path.name} sample every "
+                    f"{t_att:g} s, so T_up must be a whole multiple of it (e.g. "
+                    f"{max(1, math.floor(k)) * t_att:g} or {max(1, math.ceil(k)) * t_att:g})"
+                )
+        over["t_update_s"] = t_up
+    if len(inputs.gyro_t_ns) > 1:
+        dt = float(np.median(np.diff(inputs.gyro_t_ns))) * 1e-9
         if abs(dt - cfg.t_gyro_s) > 1e-6 * cfg.t_gyro_s + 1e-9:
+            notes.append(
+                f"gyro period in the data is {dt:g} s, the recorded filter settings say "
+                f"{cfg.t_gyro_s:g} s: the data's period is used"
+            )
             over.setdefault("t_gyro_s", dt)
     if over:
         import dataclasses
@@ -133,7 +153,7 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     ch = data.channels
     notes: list[str] = []
     inputs = filter_inputs_from_channels(ch, notes=notes)
-    cfg = _resolve_filter_config(data, opts, path, ch[schema.GYRO.topic])
+    cfg = _resolve_filter_config(data, opts, path, inputs, notes)
     outputs = run_filters(inputs, cfg, opts.filters)
     evals = {n: evaluate_filter(o, ch, inputs) for n, o in outputs.items()}
     has_truth = schema.TRUTH.topic in ch and len(ch[schema.TRUTH.topic]) > 0
