@@ -76,8 +76,15 @@ def _random_dcm(rng: np.random.Generator) -> np.ndarray:
 class Truth:
     """Analytic truth: C_LI(t), C_BL(t), C_BI(t) for t in seconds (vectorised)."""
 
-    def __init__(self, rng: np.random.Generator, n_rad_s: float, wobble_deg: float) -> None:
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        n_rad_s: float,
+        wobble_deg: float,
+        euler_offset_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
         self.n = n_rad_s
+        self.offset = np.asarray(euler_offset_deg, dtype=float) * DEG
         self.c_li0 = _random_dcm(rng)
         self.amp = wobble_deg * DEG * rng.uniform(0.5, 1.0, size=3)
         self.period = rng.uniform(150.0, 600.0, size=3)
@@ -87,7 +94,7 @@ class Truth:
         return r2(-self.n * t) @ self.c_li0
 
     def c_bl(self, t: np.ndarray) -> np.ndarray:
-        ang = self.amp * np.sin(2 * np.pi * t[:, None] / self.period + self.phase)
+        ang = self.offset + self.amp * np.sin(2 * np.pi * t[:, None] / self.period + self.phase)
         return euler321_to_dcm(ang)
 
     def c_bi(self, t: np.ndarray) -> np.ndarray:
@@ -106,8 +113,13 @@ def make_data(
     yaw_gap_s: tuple[float, float] | None = None,
     meas_offset_s: float = 0.0,
     truth_noise: dict | None = None,
+    euler_offset_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> Synthetic:
-    """One seeded run of gyro and attitude-sensor data (noise per ``truth_noise`` or ``cfg``)."""
+    """One seeded run of gyro and attitude-sensor data (noise per ``truth_noise`` or ``cfg``).
+
+    ``euler_offset_deg``: mean roll, pitch, yaw of the body about LVLH (the wobble is
+    added to it), for attitudes far from Earth pointing (e.g. pitch near 90 deg).
+    """
     noise = dict(sigma_v=cfg.sigma_v, sigma_u=cfg.sigma_u, sigma_e=cfg.sigma_e, sigma_n=cfg.sigma_n)
     if truth_noise:
         noise.update(truth_noise)
@@ -116,7 +128,7 @@ def make_data(
     tg = cfg.t_gyro_s
     tg_ns = round(tg * 1e9)
     n = int(round(duration_s / tg))
-    truth = Truth(rng, n_rad_s, wobble_deg)
+    truth = Truth(rng, n_rad_s, wobble_deg, euler_offset_deg)
     k = np.arange(n + 1)
     t_grid = k * tg
     c = truth.c_bi(t_grid)

@@ -179,3 +179,51 @@ def test_compiled_kernel_agrees_with_py_func() -> None:
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * scale, err_msg=f)
         else:
             np.testing.assert_array_equal(a, b, err_msg=f)
+
+
+def test_yaw_missing_at_large_attitude_and_near_gimbal_lock_stays_consistent() -> None:
+    """Yaw missing far from Earth pointing (pitch 89.5 deg): the horizon angles observe only the
+    tilt of nadir, so the update must use r_perp = n_meas x n_hat. The old per-axis fill-in
+    (estimate's yaw, correct body x and y) took the arbitrary roll/yaw split near gimbal lock
+    as a residual: RMS error / sigma was 1.8 (roll), 2.7 at pitch -85 deg."""
+    cfg = paper_config()
+    for off in ((10.0, 89.5, 30.0), (-150.0, -85.0, 10.0), (60.0, 40.0, 120.0)):
+        ratios = []
+        for seed in range(4):
+            d = make_data(
+                np.random.default_rng(seed), duration_s=1500.0, cfg=cfg,
+                euler_offset_deg=off, yaw_gap_s=(100.0, 1e9),
+            )  # fmt: skip
+            out, st = run_ekf(d.inputs, cfg)
+            sel = out.t_ns > 1_000_000_000_000
+            err = attitude_errors(out.q_BI, d.C_BI_true)[sel]
+            ratios.append(np.sqrt(np.mean(err**2, 0) / np.mean(out.sigma_att_rad[sel] ** 2, 0)))
+            late = out.meas_used & (d.inputs.meas_t_ns > 100_000_000_000)
+            np.testing.assert_array_equal(out.nis_dof[late], 2)
+            p = st.covariance
+            assert np.abs(p - p.T).max() == 0.0 and np.linalg.eigvalsh(p).min() > 0
+        assert np.all(np.mean(ratios, axis=0) < 1.2), (off, np.mean(ratios, axis=0))
+
+
+def test_one_day_gyro_only_keeps_the_dcm_orthonormal_and_covariance_positive() -> None:
+    """864,000 steps at bench rates (~0.2 rad/s) without any measurement: the second-order
+    increment of eq. 8 alone grew C C^T - I to 0.038; periodic re-orthonormalisation bounds it
+    by ~1e-6. The EKF covariance stays symmetric and positive definite."""
+    n = 864_000 + 17  # not a multiple of the re-orthonormalisation period
+    t = np.arange(1, n + 1, dtype=np.int64) * 100_000_000
+    ts = t * 1e-9
+    dth = np.column_stack([0.015 * np.cos(ts / 37.0), np.full(n, -0.01), 0.02 * np.sin(ts / 53.0)])
+    inp = FilterInputs(
+        gyro_t_ns=t, gyro_dtheta_B_rad=dth, meas_t_ns=np.zeros(0, dtype=np.int64),
+        meas_euler_BL_rad=np.zeros((0, 3)), meas_C_LI=np.zeros((0, 3, 3)), init_C_LI=np.eye(3),
+    )  # fmt: skip
+    cfg = paper_config()
+    for run in (run_sskf, run_ekf):
+        out, st = run(inp, cfg)
+        c = st.floats[K.F_C : K.F_C + 9].reshape(3, 3)
+        # between re-orthonormalisations (every 64 steps) it grows by ~1e-8 per step
+        assert np.abs(c @ c.T - np.eye(3)).max() < 1e-5, run.__name__
+        assert np.abs(np.linalg.norm(out.q_BI, axis=1) - 1.0).max() < 1e-14
+    p = st.covariance
+    assert np.abs(p - p.T).max() == 0.0
+    assert np.linalg.eigvalsh(p).min() > 0.0

@@ -331,3 +331,23 @@ def test_empty_blocks_and_measurement_only_blocks() -> None:
     )
     out, st = run_sskf(only_meas, cfg, st)
     assert st.initialized and out.cov_post.shape == (1, 6, 6)
+
+
+def test_yaw_missing_near_gimbal_lock_does_not_diverge() -> None:
+    """Pitch 89.5 deg, yaw missing: the old fill-in residual diverged (RMS error / sigma 1.5e4 on
+    roll); with r_perp = n_meas x n_hat the SSKF stays within a few degrees' hundredths. Its
+    per-axis sigma is an Earth-pointing design, so only boundedness is asserted here."""
+    cfg = paper_config()
+    d = make_data(
+        np.random.default_rng(0), duration_s=1500.0, cfg=cfg,
+        euler_offset_deg=(10.0, 89.5, 30.0), yaw_gap_s=(100.0, 1e9),
+    )  # fmt: skip
+    out, _ = run_sskf(d.inputs, cfg)
+    err = attitude_errors(out.q_BI, d.C_BI_true)[out.t_ns > 1_000_000_000_000]
+    assert np.abs(err).max() < 0.05 * DEG
+
+
+def test_non_finite_timing_is_a_config_error() -> None:
+    for key in ("t_gyro_s", "t_update_s"):
+        with pytest.raises(ConfigError, match=key):
+            run_sskf(_tiny(), paper_config(**{key: float("inf")}))

@@ -52,7 +52,13 @@ I_T_MEAS = 4  # last measurement processed (ns)
 I_NEXT_DUE = 5  # next correction epoch (ns)
 I_T_CORR = 6  # 3: last correction per axis (ns)
 I_T_INIT = 9  # time of the initialising measurement (ns)
-N_I = 10
+I_NSTEP = 10  # gyro steps since the last re-orthonormalisation of C_hat
+N_I = 11
+#: re-orthonormalise C_hat every this many gyro steps: the second-order increment of eq. 8
+#: is orthonormal only to O(|theta|^4 / 4) (C C^T = I + [t x]^4 / 4), which at bench rates
+#: (0.2 rad/s, 10 Hz) grows C C^T - I by ~1e-8 per step, 4 % over a day of gyro-only
+#: propagation; corrections re-orthonormalise too, but a dropout may last hours
+RENORM_STEPS = 64
 T_NONE = -(2**62)
 
 # --- parameter vectors -------------------------------------------------------------------
@@ -446,6 +452,28 @@ def mul_tuple(a: tuple, c: tuple) -> tuple:
 
 
 @njit(cache=True)
+def orthonormalize_tuple(c: tuple) -> tuple:
+    """:func:`orthonormalize_inplace` on a 9-tuple: ``C + (I - C C^T) C / 2`` (one Newton step)."""
+    e00 = 1.0 - (c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+    e11 = 1.0 - (c[3] * c[3] + c[4] * c[4] + c[5] * c[5])
+    e22 = 1.0 - (c[6] * c[6] + c[7] * c[7] + c[8] * c[8])
+    e01 = -(c[0] * c[3] + c[1] * c[4] + c[2] * c[5])
+    e02 = -(c[0] * c[6] + c[1] * c[7] + c[2] * c[8])
+    e12 = -(c[3] * c[6] + c[4] * c[7] + c[5] * c[8])
+    return (
+        c[0] + 0.5 * (e00 * c[0] + e01 * c[3] + e02 * c[6]),
+        c[1] + 0.5 * (e00 * c[1] + e01 * c[4] + e02 * c[7]),
+        c[2] + 0.5 * (e00 * c[2] + e01 * c[5] + e02 * c[8]),
+        c[3] + 0.5 * (e01 * c[0] + e11 * c[3] + e12 * c[6]),
+        c[4] + 0.5 * (e01 * c[1] + e11 * c[4] + e12 * c[7]),
+        c[5] + 0.5 * (e01 * c[2] + e11 * c[5] + e12 * c[8]),
+        c[6] + 0.5 * (e02 * c[0] + e12 * c[3] + e22 * c[6]),
+        c[7] + 0.5 * (e02 * c[1] + e12 * c[4] + e22 * c[7]),
+        c[8] + 0.5 * (e02 * c[2] + e12 * c[5] + e22 * c[8]),
+    )
+
+
+@njit(cache=True)
 def quat_row(c: tuple, q: np.ndarray, k: int) -> None:
     """``q[k]`` = scalar-last quaternion of the 9-tuple DCM ``c``."""
     x, y, z, w = shepperd(c)
@@ -570,11 +598,21 @@ def residual(
     t9: np.ndarray,
     u9: np.ndarray,
     v9: np.ndarray,
+    nh: np.ndarray,
 ) -> None:
     """Residual r (eq. 22) of a measurement at ``tm`` against the estimate extrapolated to ``tm``.
 
-    A missing axis (NaN) takes the estimate's own Euler angle, so it contributes
-    (to first order) nothing; the caller does not correct it.
+    A missing roll or pitch (NaN) takes the estimate's own Euler angle, so it
+    contributes (to first order) nothing; the caller does not correct it.
+
+    Yaw missing (eclipse), roll and pitch present: the horizon angles measure the
+    nadir direction in body axes, ``n_B = C_BL e_3 = (-s_theta, s_phi c_theta,
+    c_phi c_theta)``, whatever the yaw; with ``n_meas = (I - [r x]) n_hat`` the
+    observable part of the residual is exactly ``r_perp = n_meas x n_hat``
+    (perpendicular to ``n_hat``). This needs no Euler decomposition of the
+    estimate, so it holds at any attitude, also near pitch +-90 deg where the
+    estimate's roll/yaw split (used by the fill-in above) is arbitrary and the
+    residual would carry that arbitrary split. ``n_hat`` is written to ``nh``.
     """
     f = (tm - ist[I_T_STATE]) * 1e-9 / par[P_TG]
     inc_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
@@ -582,6 +620,18 @@ def residual(
     for a in range(3):
         for b in range(3):
             u9[3 * a + b] = cli[a, b]
+    for i in range(3):
+        # estimated nadir (L z axis) in body axes: C_hat_BI (C_LI^T e_3)
+        nh[i] = t9[3 * i] * u9[6] + t9[3 * i + 1] * u9[7] + t9[3 * i + 2] * u9[8]
+    if math.isnan(e2) and not (math.isnan(e0) or math.isnan(e1)):
+        ct = math.cos(e1)
+        m0 = -math.sin(e1)
+        m1 = math.sin(e0) * ct
+        m2 = math.cos(e0) * ct
+        r[0] = m1 * nh[2] - m2 * nh[1]
+        r[1] = m2 * nh[0] - m0 * nh[2]
+        r[2] = m0 * nh[1] - m1 * nh[0]
+        return
     if math.isnan(e0) or math.isnan(e1) or math.isnan(e2):
         mul33_nt(t9, u9, v9)  # estimated C_BL
         x0, x1, x2 = dcm_to_euler321(v9)
@@ -703,12 +753,22 @@ def sskf_meas(
         and ist[I_T_INIT] != tm
         and tm >= ist[I_NEXT_DUE] - (tm - ist[I_T_MEAS]) // 2
     ):
-        residual(fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36])
+        residual(
+            fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36],
+            sc[42:45],
+        )  # fmt: skip
         nis = 0.0
         d = sc[39:42]
+        nadir = math.isnan(e2) and nvalid == 2
         for i in range(3):
             d[i] = 0.0
             if math.isnan(eul[m, i]):
+                if nadir:
+                    # r_perp's yaw component is observed (it is the part of the tilt that
+                    # the body z axis carries at large attitudes, ~0 when Earth pointing):
+                    # correct it, but the axis's sigma keeps growing (conservative)
+                    d[i] = par[P_GT + i] * r[i]
+                    fs[F_B + i] -= par[P_GB + i] * r[i]
                 continue
             ptt, ptb, pbb = axis_cov_at(fs, ist, par, tm, i)
             sn = par[P_SN + i]
@@ -780,6 +840,7 @@ def sskf_kernel(
     su2_3 = su2 / 3.0
     tg_ns = ipar[Q_TG_NS]
     c = load9(fs, F_C)
+    nstep = ist[I_NSTEP]  # held in a register, stored back at the end (resumable)
     th0 = 0.0
     th1 = 0.0
     th2 = 0.0
@@ -890,9 +951,14 @@ def sskf_kernel(
         ist[I_HAS_RATE] = 1
         ist[I_T_STATE] = tk
         ist[I_T_GYRO] = tk
+        nstep += 1
+        if nstep >= RENORM_STEPS:
+            c = orthonormalize_tuple(c)
+            nstep = 0
         pend = k
         k += 1
     store9(fs, F_C, c)
+    ist[I_NSTEP] = nstep
 
 
 # --- EKF --------------------------------------------------------------------------------------
@@ -996,6 +1062,136 @@ def ekf_scalar_update(
 
 
 @njit(cache=True)
+def ekf_direction_update(
+    p: np.ndarray,
+    xh: np.ndarray,
+    v0: float,
+    v1: float,
+    v2: float,
+    r: float,
+    rvar: float,
+    gate: float,
+    w: np.ndarray,
+) -> tuple[bool, float, float]:
+    """Scalar update of the attitude error along the unit body direction ``v``: the residual
+    ``r = v . r_vec ~ v . (nu - eps)``, ``h = [-v^T, 0]``, Joseph form as
+    :func:`ekf_scalar_update`; returns (accepted, innovation, S)."""
+    innov = r + v0 * xh[0] + v1 * xh[1] + v2 * xh[2]
+    k = w[0:6]
+    mm = w[6:42]
+    for j in range(6):
+        k[j] = p[6 * j] * v0 + p[6 * j + 1] * v1 + p[6 * j + 2] * v2  # P h^T = -this
+    s = v0 * k[0] + v1 * k[1] + v2 * k[2] + rvar
+    if innov * innov > gate * s:
+        return False, innov, s
+    for j in range(6):
+        k[j] = -k[j] / s
+    for j in range(6):
+        xh[j] += k[j] * innov
+    # M = (I - K h) P = P + K (v^T P[0:3, :])
+    for j in range(6):
+        for l in range(6):
+            hp = v0 * p[l] + v1 * p[6 + l] + v2 * p[12 + l]
+            mm[6 * j + l] = p[6 * j + l] + k[j] * hp
+    # P = M (I - K h)^T + R K K^T = M + (M[:, 0:3] v) K^T + R K K^T, symmetrised
+    for j in range(6):
+        mj = v0 * mm[6 * j] + v1 * mm[6 * j + 1] + v2 * mm[6 * j + 2]
+        for l in range(j, 6):
+            ml = v0 * mm[6 * l] + v1 * mm[6 * l + 1] + v2 * mm[6 * l + 2]
+            a = 0.5 * (mm[6 * j + l] + mm[6 * l + j] + mj * k[l] + ml * k[j])
+            a += rvar * k[j] * k[l]
+            p[6 * j + l] = a
+            p[6 * l + j] = a
+    return True, innov, s
+
+
+@njit(cache=True)
+def ekf_nadir_update(
+    p: np.ndarray,
+    xh: np.ndarray,
+    r: np.ndarray,
+    nh: np.ndarray,
+    par: np.ndarray,
+    m: int,
+    m_innov: np.ndarray,
+    m_isig: np.ndarray,
+    m_rej: np.ndarray,
+    w: np.ndarray,
+) -> tuple[float, int]:
+    """Yaw missing: the horizon angles observe the attitude error perpendicular to the
+    nadir ``n_hat`` (2 dof, ``r`` = r_perp of :func:`residual`), at any attitude.
+
+    Two scalar updates along the directions ``v_1, v_2`` perpendicular to ``n_hat`` in
+    which the body-axis sensor noise ``diag(sigma_n^2)`` (MODEL.md: ``C_att = (I - [nu
+    x]) C_true``) is uncorrelated, each with ``R = v^T diag(sigma_n^2) v + sigma_e^2``.
+    Reported per axis (roll, pitch): the body components of ``r_perp`` and their prior
+    sigma; a gated direction flags the measured axis it is closest to. Returns (NIS, dof).
+    """
+    n0 = nh[0]
+    n1 = nh[1]
+    n2 = nh[2]
+    nn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    n0 /= nn
+    n1 /= nn
+    n2 /= nn
+    # u1 = unit(n x e_j), j the axis least aligned with n; u2 = n x u1
+    if abs(n0) <= abs(n1) and abs(n0) <= abs(n2):
+        a0, a1, a2 = 0.0, n2, -n1
+    elif abs(n1) <= abs(n2):
+        a0, a1, a2 = -n2, 0.0, n0
+    else:
+        a0, a1, a2 = n1, -n0, 0.0
+    an = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    a0 /= an
+    a1 /= an
+    a2 /= an
+    c0 = n1 * a2 - n2 * a1
+    c1 = n2 * a0 - n0 * a2
+    c2 = n0 * a1 - n1 * a0
+    q0 = par[P_SN] * par[P_SN]
+    q1 = par[P_SN + 1] * par[P_SN + 1]
+    q2 = par[P_SN + 2] * par[P_SN + 2]
+    se2 = par[P_SE] * par[P_SE]
+    # rotate (u1, u2) so the sensor noise is diagonal (2x2 symmetric eigenvectors)
+    naa = q0 * a0 * a0 + q1 * a1 * a1 + q2 * a2 * a2
+    ncc = q0 * c0 * c0 + q1 * c1 * c1 + q2 * c2 * c2
+    nac = q0 * a0 * c0 + q1 * a1 * c1 + q2 * a2 * c2
+    ang = 0.5 * math.atan2(2.0 * nac, naa - ncc)
+    ca = math.cos(ang)
+    sa = math.sin(ang)
+    # reported prior sigma of the body components of r_perp: P_perp (P_att + R) P_perp
+    for i in range(2):
+        m_innov[m, i] = r[i]
+    for i in range(2):
+        ei0 = (1.0 if i == 0 else 0.0) - n0 * (n0 if i == 0 else n1)
+        ei1 = (1.0 if i == 1 else 0.0) - n1 * (n0 if i == 0 else n1)
+        ei2 = -n2 * (n0 if i == 0 else n1)
+        v = q0 * ei0 * ei0 + q1 * ei1 * ei1 + q2 * ei2 * ei2 + se2
+        for x in range(3):
+            ex = ei0 if x == 0 else (ei1 if x == 1 else ei2)
+            for y in range(3):
+                ey = ei0 if y == 0 else (ei1 if y == 1 else ei2)
+                v += ex * p[6 * x + y] * ey
+        m_isig[m, i] = math.sqrt(v)
+    nis = 0.0
+    dof = 0
+    for d in range(2):
+        if d == 0:
+            v0, v1, v2 = ca * a0 + sa * c0, ca * a1 + sa * c1, ca * a2 + sa * c2
+        else:
+            v0, v1, v2 = -sa * a0 + ca * c0, -sa * a1 + ca * c1, -sa * a2 + ca * c2
+        rv = q0 * v0 * v0 + q1 * v1 * v1 + q2 * v2 * v2 + se2
+        rd = v0 * r[0] + v1 * r[1] + v2 * r[2]
+        ok, innov, s = ekf_direction_update(p, xh, v0, v1, v2, rd, rv, par[P_GATE], w)
+        if ok:
+            nis += innov * innov / s
+            dof += 1
+        else:
+            m_rej[m, 0 if abs(v0) >= abs(v1) else 1] = True
+    return nis, dof
+
+
+@njit(cache=True)
 def ekf_meas(
     m: int,
     meas_t: np.ndarray,
@@ -1048,15 +1244,20 @@ def ekf_meas(
         and ist[I_T_INIT] != tm
         and tm >= ist[I_NEXT_DUE] - (tm - ist[I_T_MEAS]) // 2
     ):
-        residual(fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36])
+        nh = sc[100:103]
+        residual(
+            fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36], nh
+        )  # fmt: skip
         xh = sc[40:46]
         for j in range(6):
             xh[j] = 0.0
         se2 = par[P_SE] * par[P_SE]
         nis = 0.0
         dof = 0
+        if math.isnan(e2) and nvalid == 2:
+            nis, dof = ekf_nadir_update(p, xh, r, nh, par, m, m_innov, m_isig, m_rej, sc[46:100])
         for i in range(3):
-            if math.isnan(eul[m, i]):
+            if math.isnan(eul[m, i]) or (math.isnan(e2) and nvalid == 2):
                 continue
             sn = par[P_SN + i]
             # readout error on the accumulated angle is white at each measurement: R = sn^2 + se^2
@@ -1132,6 +1333,7 @@ def ekf_kernel(
     tg_ns = ipar[Q_TG_NS]
     p = fs[F_P : F_P + 36]
     c = load9(fs, F_C)
+    nstep = ist[I_NSTEP]  # held in a register, stored back at the end (resumable)
     th0 = 0.0
     th1 = 0.0
     th2 = 0.0
@@ -1223,11 +1425,16 @@ def ekf_kernel(
         ist[I_HAS_RATE] = 1
         ist[I_T_STATE] = tk
         ist[I_T_GYRO] = tk
+        nstep += 1
+        if nstep >= RENORM_STEPS:
+            c = orthonormalize_tuple(c)
+            nstep = 0
         # P = Phi P Phi^T + Q, Phi = [[C_inc, -T I], [0, I]]
         ekf_propagate_cov(p, a, tg, qa, qab, qb)
         pend = k
         k += 1
     store9(fs, F_C, c)
+    ist[I_NSTEP] = nstep
 
 
 # --- low-pass filter --------------------------------------------------------------------------

@@ -31,7 +31,12 @@ _MESSAGES = {
 
 
 def check_config(cfg: FilterConfig) -> None:
-    """Noise parameters the filters can use; one line naming the key otherwise."""
+    """Noise parameters and timing the filters can use; one line naming the key otherwise."""
+    # FilterConfig checks > 0 only: inf passes it and would overflow the ns conversion
+    for name in ("t_gyro_s", "t_update_s"):
+        v = getattr(cfg, name)
+        if not (math.isfinite(v) and v > 0):
+            raise ConfigError(f"filter config: {name} must be finite and > 0 (s), got {v}")
     for name in ("sigma_v", "sigma_u", "sigma_e"):
         v = getattr(cfg, name)
         if not (math.isfinite(v) and v >= 0):
@@ -76,6 +81,7 @@ def new_state() -> tuple[np.ndarray, np.ndarray]:
     ist = np.full(K.N_I, K.T_NONE, dtype=np.int64)
     ist[K.I_FLAG] = 0
     ist[K.I_HAS_RATE] = 0
+    ist[K.I_NSTEP] = 0
     return fs, ist
 
 

@@ -66,7 +66,7 @@ from toolkit.estimators.types import F64, I64, FilterInputs, FilterOutput
 class SskfState:
     """Everything the SSKF carries between calls (treat as opaque; never mutated after return).
 
-    floats (54,), ints (10,): layout ``_kernels.F_*`` / ``_kernels.I_*``; par, ipar: the
+    floats (55,), ints (11,): layout ``_kernels.F_*`` / ``_kernels.I_*``; par, ipar: the
     gains and noise terms computed once from ``cfg``.
     """
 
