@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import uuid
 from pathlib import Path
@@ -17,6 +18,8 @@ from toolkit.viz.blueprint import AXES, ERRORS_TAB, steady_state_range  # noqa: 
 from toolkit.viz.products import example_products  # noqa: E402
 from toolkit.viz.rerun_log import (  # noqa: E402
     DECIMATE_ABOVE_ROWS,
+    DECIMATION_BUCKET_S,
+    DECIMATION_TARGET_BUCKETS,
     _minmax_indices_1d,
     change_point_indices,
     minmax_indices,
@@ -327,8 +330,12 @@ def test_long_replay_is_decimated_with_envelopes_intact(tmp_path):
     write_replay_rrd(path, p)
     data = read_rrd(path)
     err = data["/att_error/roll/sskf/error_deg"]
-    n_buckets = int(np.ceil((f.t_ns[-1] - f.t_ns[0] + 1) / NS_PER_S))
-    assert n_buckets <= len(err["t"]) <= 2 * n_buckets
+    # 9000 s / 4,000 target buckets = 2.25 s: a long run gets the 1 s cap
+    span = int(f.t_ns[-1] - f.t_ns[0])
+    bucket = min(int(DECIMATION_BUCKET_S * NS_PER_S), span // DECIMATION_TARGET_BUCKETS)
+    assert bucket == NS_PER_S
+    n_buckets = span // bucket + 1
+    assert n_buckets <= len(err["t"]) <= 2 * n_buckets <= 2 * DECIMATE_ABOVE_ROWS + 2
     v = column(err, "Scalars:scalars")[:, 0]
     full = f.err_att_rad[:, 0] / DEG
     assert v.max() == full.max() and v.min() == full.min()
@@ -336,6 +343,30 @@ def test_long_replay_is_decimated_with_envelopes_intact(tmp_path):
     np.testing.assert_allclose(np.sqrt(band.max()), (f.sigma_att_rad[:, 0] / DEG).max(), rtol=1e-12)
     props = data["/__properties/toolkit"]["static"]
     assert "min/max per 1 s bucket" in props["rerun_decimation"][0]
+
+
+def test_short_fast_run_keeps_target_buckets_not_one_per_second(tmp_path):
+    # a 3-minute bench trial at 200 Hz (like BROAD's 286 Hz): 1 s buckets would leave 180
+    # min/max zig-zags across the plot; the bucket shrinks to span / target instead
+    p = example_products(
+        np.random.default_rng(6), duration_s=180.0, gyro_hz=200.0, filters=("ekf",)
+    )
+    f = p.filters[0]
+    path = tmp_path / "fast.rrd"
+    write_replay_rrd(path, p)
+    data = read_rrd(path)
+    err = data["/att_error/pitch/ekf/error_deg"]
+    span = int(f.t_ns[-1] - f.t_ns[0])
+    bucket = span // DECIMATION_TARGET_BUCKETS
+    assert bucket == 45_000_000  # 45 ms
+    assert DECIMATION_TARGET_BUCKETS <= len(err["t"]) <= 2 * (span // bucket + 1)
+    # the envelope is the data's, bucket by bucket (same rows as the reference min/max)
+    full = f.err_att_rad[:, 1] / DEG
+    ref = _reference_minmax(np.asarray(f.t_ns), full, bucket)
+    np.testing.assert_array_equal(err["t"], f.t_ns[ref])
+    np.testing.assert_allclose(column(err, "Scalars:scalars")[:, 0], full[ref], rtol=1e-12)
+    props = data["/__properties/toolkit"]["static"]
+    assert "min/max per 0.045 s bucket" in props["rerun_decimation"][0]
 
 
 def test_steady_state_range_covers_sigma_and_errors():
@@ -353,3 +384,84 @@ def test_steady_state_range_covers_sigma_and_errors():
             assert hi >= np.quantile(np.abs(f.err_att_rad[w, 0]) / DEG, 0.999)
     # it zooms: far below the initial transient
     assert hi < 0.2 * (products.filters[0].sigma_att_rad[0, 0] / DEG)
+
+
+# ----------------------------------------------------------------------------- blueprint content
+
+
+def blueprint_views(path: Path) -> dict[str, list[str]]:
+    """{view or container display name: view contents query (empty for a container)}."""
+    reader = rr.chunk.RrdReader(path)
+    [bp] = reader.blueprints()
+    names: dict[str, str] = {}
+    queries: dict[str, list[str]] = {}
+    for chunk in reader.stream(store=bp):
+        rb = chunk.to_record_batch()
+        for n in rb.schema.names:
+            if n.endswith(":display_name"):
+                names[chunk.entity_path] = rb.column(n).to_pylist()[-1][0]
+            elif n == "ViewContents:query":
+                queries[chunk.entity_path.rsplit("/", 1)[0]] = rb.column(n).to_pylist()[-1]
+    return {name: queries.get(ent, []) for ent, name in names.items()}
+
+
+def test_blueprint_one_nees_bound_and_estimates_per_filter(rrd, products):
+    views = blueprint_views(rrd)
+    # identical chi-square bounds for both filters: drawn (and listed in the legend) once
+    nees = views["NEES with 95 % bounds"]
+    assert [q for q in nees if q.endswith("nees_bounds")] == ["/consistency/sskf/nees_bounds"]
+    assert {f"/consistency/{f.name}/nees" for f in products.filters} <= set(nees)
+    # colour means the axis inside an estimate view: one view per filter keeps filters apart
+    for f in products.filters:
+        assert f"{f.label}: estimated roll, pitch, yaw rel. LVLH (deg)" in views
+        assert f"{f.label}: estimated gyro bias (deg/h, body)" in views
+    assert any("Pointing error" in v for v in views)
+    assert any("Total angular momentum" in v for v in views)
+
+
+def test_lvlh_axes_say_what_they_are(data):
+    labels = data["/world/lvlh_axes"]["static"]["Arrows3D:labels"]
+    assert labels == ["x_L (velocity)", "y_L (−orbit normal)", "z_L (nadir)"]
+
+
+def test_imported_bench_views_name_its_frame_and_skip_filled_columns(tmp_path):
+    # what an imported bench trial hands over: a lab frame (not LVLH), no actuators, the
+    # momentum filled with zeros by the importer, attitudes far from zero
+    base = example_products(np.random.default_rng(4), duration_s=60.0)
+    big = np.deg2rad(np.array([170.0, 40.0, -120.0])) * np.ones((len(base.truth_t_ns), 1))
+    p = dataclasses.replace(
+        base,
+        reference_frame="ENU",
+        control_t_ns=None,
+        torque_B_Nm=None,
+        wheel_momentum_B_Nms=None,
+        h_total_I=np.zeros_like(base.h_total_I),
+        h_total_rel_change=np.zeros_like(base.h_total_rel_change),
+        pointing_error_rad=big,
+    )
+    path = tmp_path / "bench.rrd"
+    write_replay_rrd(path, p)
+    views = blueprint_views(path)
+    assert not [v for v in views if "LVLH" in v], views
+    assert "True attitude: Euler angles B rel. ENU (deg, 3-2-1)" in views
+    assert not [v for v in views if "momentum" in v.lower() or "torque" in v.lower()], views
+    assert any(v.startswith("3D: true body axes B") and "ENU" in v for v in views)
+    labels = read_rrd(path)["/world/lvlh_axes"]["static"]["Arrows3D:labels"]
+    assert labels == ["x_ENU", "y_ENU", "z_ENU"]
+
+
+def test_control_views_zoom_past_the_initial_transient(products):
+    from toolkit.viz.blueprint import robust_range
+
+    t = products.control_t_ns
+    torque = products.torque_B_Nm.copy()
+    torque[:5] = 1.0  # a spike at the start: 1e5 x the steady-state torque
+    lo, hi = robust_range(products, [(t, torque)])
+    t_s = t / NS_PER_S
+    win = (t_s >= products.steady_state_window_s[0]) & (t_s <= products.steady_state_window_s[1])
+    ref = 1.2 * np.quantile(np.abs(products.torque_B_Nm[win]), 0.999)
+    np.testing.assert_allclose([lo, hi], [-ref, ref], rtol=1e-12)
+    assert hi < 1e-3
+    assert robust_range(products, [(t, np.zeros_like(torque))]) is None
+    lo, hi = robust_range(products, [(t, np.abs(torque))], from_zero=True)
+    assert lo == 0.0 and hi == pytest.approx(ref)

@@ -108,10 +108,59 @@ def steady_state_range(
     return (-half, half)
 
 
+def _window(products: ReplayProducts, t_s: np.ndarray) -> np.ndarray:
+    """Mask of the steady-state window (the second half of ``t_s`` when it is unknown)."""
+    if products.steady_state_window_s is not None:
+        lo, hi = products.steady_state_window_s
+    else:
+        lo, hi = 0.5 * (t_s[0] + t_s[-1]), t_s[-1]
+    return (t_s >= lo) & (t_s <= hi)
+
+
+def robust_range(
+    products: ReplayProducts,
+    series: list[tuple[np.ndarray | None, np.ndarray | None]],
+    *,
+    from_zero: bool = False,
+) -> tuple[float, float] | None:
+    """Initial y range of a view whose initial transient would flatten the rest.
+
+    ``series`` is (t_ns (N,), values (N,) or (N, k)) pairs in the logged unit.
+    The range is ±1.2 x the 99.9 % quantile of |value| over the steady-state
+    window (all series and columns together), or (0, that) with ``from_zero``.
+    None (auto-scale) when there is nothing finite and non-zero to go on.
+    """
+    hi = 0.0
+    for t_ns, v in series:
+        if t_ns is None or v is None or len(t_ns) == 0:
+            continue
+        win = _window(products, np.asarray(t_ns, np.float64) / NS_PER_S)
+        a = np.abs(np.asarray(v, np.float64)[win])
+        a = a[np.isfinite(a)]
+        if len(a):
+            hi = max(hi, float(np.quantile(a, 0.999)))
+    if not np.isfinite(hi) or hi <= 0.0:
+        return None
+    return (0.0, 1.2 * hi) if from_zero else (-1.2 * hi, 1.2 * hi)
+
+
+def _all_zero(v: np.ndarray | None) -> bool:
+    """True for a column that is absent or identically zero (an importer's fill, not data)."""
+    return v is None or not np.any(np.asarray(v) != 0.0)
+
+
 def _upper_range(upper_bounds: list[float], factor: float) -> tuple[float, float] | None:
     """(0, factor x the largest chi-square upper bound), None without bounds."""
     finite = [float(b) for b in upper_bounds if np.isfinite(b) and b > 0]
     return (0.0, factor * max(finite)) if finite else None
+
+
+def _shared_nees_bounds(products: ReplayProducts) -> list[str]:
+    """NEES bound entities to show: one when every filter has the same (dof, bounds)."""
+    have = [f for f in products.filters if f.nees is not None and f.nees_bounds is not None]
+    if len({(f.nees_dof, tuple(f.nees_bounds)) for f in have}) == 1:
+        have = have[:1]  # identical lines: one legend entry, not one per filter
+    return [f"/consistency/{f.name}/nees_bounds" for f in have]
 
 
 def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
@@ -119,6 +168,7 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
     truth = products.has_truth
     what = "error vs ±1σ" if truth else "±1σ (no truth in the recording)"
     names = [f.name for f in products.filters]
+    frame = products.reference_frame
 
     def each(template: str) -> list[str]:
         # Rerun's query language has no single-segment wildcard: spell out every filter
@@ -162,7 +212,7 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
             series_view(
                 "NEES with 95 % bounds",
                 "/consistency",
-                [*each("/consistency/{f}/nees"), *each("/consistency/{f}/nees_bounds")],
+                [*each("/consistency/{f}/nees"), *_shared_nees_bounds(products)],
                 # zoomed to the bounds: the initial transient is off the scale
                 _upper_range([f.nees_bounds[1] for f in products.filters if f.nees_bounds], 3.0),
             )
@@ -196,29 +246,77 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
             )
             for axis in AXES
         ],
-        series_view("Eclipse", "/sensors/eclipse"),
-        row_shares=[3, 3, 3, 1],
+        # the flag is 0/1: a fixed range keeps both levels and the step visible
+        series_view(
+            "No sun for the sun sensor: eclipse or outage (1 = no sun)",
+            "/sensors/eclipse",
+            y_range=(-0.15, 1.15),
+        ),
+        row_shares=[3, 3, 3, 2],
         name="Sensors",
     )
-    control = rrb.Grid(
-        series_view("Control torque (N m, body)", "/control/torque_B_Nm"),
-        series_view(
-            "Pointing error: true Euler angles B rel. LVLH (deg)", "/control/pointing_error_deg"
-        ),
-        series_view("Wheel momentum (N m s, body)", "/control/wheel_momentum_B_Nms"),
-        series_view("Total angular momentum (N m s, ECI)", "/control/h_total_I_Nms"),
-        series_view("Total angular momentum: relative change", "/control/h_total_rel_change"),
-        series_view("Total error angle (deg)", "/att_error/total"),
-        grid_columns=2,
-        name="Control",
-    )
+    control_views = []
+    if not _all_zero(products.torque_B_Nm):
+        control_views.append(
+            series_view(
+                "Control torque (N m, body), zoomed to the steady state",
+                "/control/torque_B_Nm",
+                y_range=robust_range(products, [(products.control_t_ns, products.torque_B_Nm)]),
+            )
+        )
+    if products.pointing_error_rad is not None:
+        control_views.append(
+            series_view(
+                f"Pointing error: true Euler angles B rel. {frame} (deg)"
+                if products.is_lvlh
+                else f"True attitude: Euler angles B rel. {frame} (deg, 3-2-1)",
+                "/control/pointing_error_deg",
+                # zoom only where the command is zero (LVLH): a bench attitude is large
+                y_range=robust_range(
+                    products, [(products.truth_t_ns, products.pointing_error_rad / DEG)]
+                )
+                if products.is_lvlh
+                else None,
+            )
+        )
+    if not _all_zero(products.wheel_momentum_B_Nms):
+        control_views.append(
+            series_view("Wheel momentum (N m s, body)", "/control/wheel_momentum_B_Nms")
+        )
+    # an importer fills the momentum with zeros when the source has none: nothing to show
+    if not _all_zero(products.h_total_I):
+        control_views.append(
+            series_view("Total angular momentum (N m s, ECI)", "/control/h_total_I_Nms")
+        )
+        control_views.append(
+            series_view(
+                "Total angular momentum: relative change |H(t) − H(0)| / |H(0)|",
+                "/control/h_total_rel_change",
+            )
+        )
+    if any(f.err_angle_rad is not None for f in products.filters):
+        control_views.append(
+            series_view(
+                "Total error angle (deg), zoomed to the steady state",
+                "/att_error/total",
+                y_range=robust_range(
+                    products,
+                    [
+                        (f.t_ns, None if f.err_angle_rad is None else f.err_angle_rad / DEG)
+                        for f in products.filters
+                    ],
+                    from_zero=True,
+                ),
+            )
+        )
+    control = rrb.Grid(*control_views, grid_columns=2, name="Control")
     world = rrb.Spatial3DView(
-        name="3D",
+        name=f"3D: true body axes B (solid) in {frame} (light, longer)",
         origin="/world",
         # LVLH is x along track, y -orbit normal, z nadir: look from behind, left and above
         # (up is -z) so that nadir points down the screen
         eye_controls=rrb.EyeControls3D(
-            position=(-3.0, -2.5, -1.8), look_target=(0.3, 0.0, 0.3), eye_up=(0.0, 0.0, -1.0)
+            position=(-2.6, -2.2, -1.6), look_target=(0.4, 0.0, 0.4), eye_up=(0.0, 0.0, -1.0)
         ),
     )
     summary = rrb.Horizontal(
@@ -226,21 +324,34 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
         rrb.TextDocumentView(name="Scenario", origin="/scenario"),
         name="Summary",
     )
-    estimates = rrb.Vertical(
-        series_view(
-            "Estimated roll, pitch, yaw rel. LVLH (deg)",
-            "/estimate",
-            each("/estimate/{f}/euler_BL_deg"),
-        ),
-        series_view(
-            "Estimated gyro bias (deg/h)", "/estimate", each("/estimate/{f}/bias_B_deg_per_h")
-        ),
+    # one column per filter: inside a view the colour is the axis (roll/x red, pitch/y green,
+    # yaw/z blue), so two filters in one view would be six lines in three colours
+    estimates = rrb.Grid(
+        *[
+            series_view(
+                f"{f.label}: estimated roll, pitch, yaw rel. {frame} (deg)",
+                f"/estimate/{f.name}/euler_BL_deg",
+            )
+            for f in products.filters
+        ],
+        *[
+            series_view(
+                f"{f.label}: estimated gyro bias (deg/h, body)",
+                f"/estimate/{f.name}/bias_B_deg_per_h",
+            )
+            for f in products.filters
+        ],
+        grid_columns=max(1, len(products.filters)),
         name="Estimates",
     )
+    tabs = [errors, bias, consistency]
+    if products.meas_error_rad is not None or products.eclipse is not None:
+        tabs.append(sensors)
+    if control_views:
+        tabs.append(control)
+    tabs += [world, summary, estimates]
     return rrb.Blueprint(
-        rrb.Tabs(
-            errors, bias, consistency, sensors, control, world, summary, estimates, active_tab=0
-        ),
+        rrb.Tabs(*tabs, active_tab=0),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed"),

@@ -126,6 +126,9 @@ class ReplayProducts:
     truth_q_BL (T, 4)          true attitude of B rel. L, scalar-last
     control_t_ns (C,), torque_B_Nm (C, 3), wheel_momentum_B_Nms (C, 3)
     summary_table           markdown, shown as a TextDocument
+    reference_frame         name of the frame L the Euler angles and the 3D view refer to:
+                            "LVLH" for simulated orbits; an imported bench recording
+                            names its own (e.g. "ENU"), so no view claims an orbit frame
     """
 
     recording: str
@@ -145,6 +148,7 @@ class ReplayProducts:
     torque_B_Nm: F64 | None = None
     wheel_momentum_B_Nms: F64 | None = None
     summary_table: str | None = None
+    reference_frame: str = "LVLH"
 
     def __post_init__(self) -> None:
         owner = "ReplayProducts"
@@ -180,6 +184,11 @@ class ReplayProducts:
     def has_truth(self) -> bool:
         """True when any filter carries errors against truth."""
         return any(f.has_truth for f in self.filters)
+
+    @property
+    def is_lvlh(self) -> bool:
+        """True when L is the orbit frame (x velocity, y -orbit normal, z nadir)."""
+        return self.reference_frame.strip().upper() == "LVLH"
 
 
 def _ar1(rng: np.random.Generator, shape: tuple[int, int], tau_samples: float) -> np.ndarray:

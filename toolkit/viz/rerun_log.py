@@ -14,11 +14,14 @@ variances sigma^2), which the viewer draws as a translucent band around zero
 Decimation. A one-day replay has 864,000 gyro-rate steps per filter and about
 fifty gyro-rate series; logging them all would make a file of a few hundred MB
 that the web viewer draws slowly, while a plot is at most a few thousand pixels
-wide. Series with more than :data:`DECIMATE_ABOVE_ROWS` rows whose sample
-interval is shorter than :data:`DECIMATION_BUCKET_S` are therefore reduced to
-the minimum and the maximum of each bucket of that length (min/max-preserving:
+wide. Series with more than :data:`DECIMATE_ABOVE_ROWS` rows are therefore
+reduced to the minimum and the maximum of each time bucket (min/max-preserving:
 every peak of an error, every sawtooth tooth of a sigma between corrections
 survives, and the envelope of the plot is exactly the envelope of the data).
+The bucket is :data:`DECIMATION_BUCKET_S` for long runs, and shorter for a
+short run sampled fast (span / :data:`DECIMATION_TARGET_BUCKETS`), so a
+three-minute bench trial at 286 Hz keeps 4,000 buckets instead of 180
+zig-zags. A series already sampled no faster than its bucket is left alone.
 Boolean states are reduced to their change points, which is exact. Shorter
 series are logged unchanged. The property ``toolkit/rerun_decimation`` says
 what was done.
@@ -48,8 +51,12 @@ from toolkit.viz.rrd_file import rrd_recording
 
 #: series longer than this are candidates for min/max decimation
 DECIMATE_ABOVE_ROWS: int = 20_000
-#: bucket length of the min/max decimation (s): 1 Hz on the screen is plenty for a day
+#: longest bucket of the min/max decimation (s): 1 Hz on the screen is plenty for a day
 DECIMATION_BUCKET_S: float = 1.0
+#: a decimated series keeps at least this many buckets (at most 2x rows): a short, fast
+#: run gets buckets shorter than DECIMATION_BUCKET_S (more than a screen has pixels;
+#: must be <= DECIMATE_ABOVE_ROWS / 2)
+DECIMATION_TARGET_BUCKETS: int = 4_000
 #: the 3D attitude view is sampled at most this often (s); attitude is smooth
 TRANSFORM_STEP_S: float = 1.0
 #: one deg/h in rad/s (gyro biases are read in deg/h)
@@ -148,25 +155,48 @@ class _Decimator:
     """Decides per series whether to decimate, and remembers what it did (for the properties)."""
 
     def __init__(
-        self, bucket_s: float = DECIMATION_BUCKET_S, above_rows: int = DECIMATE_ABOVE_ROWS
+        self,
+        bucket_s: float = DECIMATION_BUCKET_S,
+        above_rows: int = DECIMATE_ABOVE_ROWS,
+        target_buckets: int = DECIMATION_TARGET_BUCKETS,
     ):
         self.bucket_ns = int(round(bucket_s * NS_PER_S))
         self.above_rows = above_rows
+        self.target_buckets = target_buckets
         self.decimated: list[str] = []
+        self.buckets_ns: list[int] = []
+
+    def bucket_for(self, t_ns: np.ndarray) -> int:
+        """Bucket (ns) for a series spanning t_ns: DECIMATION_BUCKET_S, or shorter for a short run."""
+        span = int(t_ns[-1]) - int(t_ns[0])
+        return max(1, min(self.bucket_ns, span // self.target_buckets))
 
     def needed(self, t_ns: np.ndarray) -> bool:
         n = len(t_ns)
         if n <= self.above_rows:
             return False
         span = int(t_ns[-1]) - int(t_ns[0])
-        return span / (n - 1) < self.bucket_ns
+        return span / (n - 1) < self.bucket_for(t_ns)
 
     def rows(self, path: str, t_ns: np.ndarray, values: np.ndarray) -> np.ndarray | slice:
         """Rows of (t_ns, values) to log at ``path``."""
         if not self.needed(t_ns):
             return slice(None)
+        bucket = self.bucket_for(t_ns)
         self.decimated.append(path)
-        return minmax_indices(t_ns, values, self.bucket_ns)
+        self.buckets_ns.append(bucket)
+        return minmax_indices(t_ns, values, bucket)
+
+    def describe(self) -> str:
+        """One line for the ``rerun_decimation`` property."""
+        if not self.decimated:
+            return "none (every sample logged)"
+        lo, hi = min(self.buckets_ns) / NS_PER_S, max(self.buckets_ns) / NS_PER_S
+        size = f"{hi:.4g} s" if lo == hi else f"{lo:.4g}-{hi:.4g} s"
+        return (
+            f"{len(self.decimated)} series longer than {self.above_rows} rows reduced to "
+            f"min/max per {size} bucket (envelopes exact); others unchanged"
+        )
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -435,19 +465,21 @@ class _Writer:
                 colors=rgb,
             )
             if f.nees_bounds is not None:
+                # the bounds depend on the dof only, not the filter: one neutral legend entry
                 self.horizontal(
                     f"{base}/nees_bounds",
                     int(tn[0]),
                     int(tn[-1]),
                     list(f.nees_bounds),
-                    names=[f"{f.label} NEES 95 % lo", f"{f.label} NEES 95 % hi"],
-                    rgb=_lighter(rgb, 0.3),
+                    names=[f"NEES 95 % χ² bounds (dof {f.nees_dof})"] * 2,
+                    rgb=BOUND_COLOR,
+                    width=1.5,
                 )
         tm = np.asarray(f.nis_t_ns, np.int64)
         ok = np.isfinite(f.nis) & (np.asarray(f.nis_dof) > 0)
         if ok.any():
             self.points(
-                f"{base}/nis", tm[ok], f.nis[ok], names=f"{f.label} NIS", colors=rgb, size=1.5
+                f"{base}/nis", tm[ok], f.nis[ok], names=f"{f.label} NIS", colors=rgb, size=1.0
             )
             if f.nis_bounds:
                 dof = np.asarray(f.nis_dof)[ok]
@@ -460,9 +492,9 @@ class _Writer:
                     f"{base}/nis_bounds",
                     tm[ok][rows],
                     both[rows],
-                    names=[f"{f.label} NIS 95 % lo", f"{f.label} NIS 95 % hi"],
-                    colors=[_lighter(rgb, 0.3)] * 2,
-                    width=1.0,
+                    names=[f"{f.label} NIS 95 % χ² bounds"] * 2,
+                    colors=[rgb] * 2,
+                    width=1.5,
                     step=True,
                     decimate=False,
                 )
@@ -520,7 +552,7 @@ class _Writer:
                 "/sensors/eclipse",
                 np.asarray(p.truth_t_ns, np.int64)[rows],
                 np.asarray(p.eclipse, np.float64)[rows],
-                names="eclipse (1 = in shadow)",
+                names="no sun: eclipse or outage (1)",
                 colors=(60, 60, 60),
                 step=True,
                 decimate=False,
@@ -579,12 +611,20 @@ class _Writer:
         p = self.p
         eye = np.eye(3)
         self.rec.log("/world", rr.ViewCoordinates.FRD, static=True)  # LVLH: x along track, z nadir
+        frame = p.reference_frame
+        sub = "L" if p.is_lvlh else frame
+        what = ("velocity", "−orbit normal", "nadir") if p.is_lvlh else ("", "", "")
+        # twice the body axes' length: their labels (drawn mid-arrow) then do not sit on the
+        # body axes' labels while the attitude error is a fraction of a degree
         self.rec.log(
             "/world/lvlh_axes",
             rr.Arrows3D(
-                vectors=eye * 1.5,
+                vectors=eye * 2.0,
                 colors=[_lighter(c, 0.5) for c in AXIS_COLORS],
-                labels=["x_L (velocity)", "y_L (−orbit normal)", "z_L (nadir)"],
+                labels=[
+                    f"{a}_{sub} ({w})" if w else f"{a}_{sub}"
+                    for a, w in zip("xyz", what, strict=True)
+                ],
                 radii=0.015,
             ),
             static=True,
@@ -647,13 +687,7 @@ class _Writer:
                 f"{p.steady_state_window_s[0]:g} .. {p.steady_state_window_s[1]:g}"
             )
         props["display_units"] = "angles in deg, gyro bias in deg/h, torque N m, momentum N m s"
-        if self.dec.decimated:
-            props["rerun_decimation"] = (
-                f"{len(self.dec.decimated)} series longer than {DECIMATE_ABOVE_ROWS} rows reduced to "
-                f"min/max per {DECIMATION_BUCKET_S:g} s bucket (envelopes exact); others unchanged"
-            )
-        else:
-            props["rerun_decimation"] = "none (every sample logged)"
+        props["rerun_decimation"] = self.dec.describe()
         self.rec.send_property("toolkit", rr.AnyValues(**props))
 
     def run(self) -> None:
