@@ -24,6 +24,7 @@ from toolkit.viz.rerun_log import (  # noqa: E402
     change_point_indices,
     minmax_indices,
     recording_id_for,
+    step_rows,
     write_replay_rrd,
 )
 from toolkit.viz.view import rerun_executable  # noqa: E402
@@ -170,7 +171,7 @@ def test_consistency_and_sensor_series(products, data):
     e = column(ecl, "Scalars:scalars")[:, 0]
     idx = np.searchsorted(ecl["t"], products.truth_t_ns, side="right") - 1
     np.testing.assert_array_equal(e[idx], products.eclipse.astype(float))
-    assert len(e) <= 4
+    assert len(e) <= 7  # first, last, and two rows per change (2 changes), last - 1
 
 
 def test_three_d_and_texts(products, data):
@@ -316,6 +317,12 @@ def test_change_points_reconstruct_a_step_signal():
     idx = change_point_indices(s)
     np.testing.assert_array_equal(idx, [0, 2, 5, 7, 8])
     recon = s[idx][np.searchsorted(idx, np.arange(len(s)), side="right") - 1]
+    np.testing.assert_array_equal(recon, s)
+    # step_rows adds each segment's last row, so the viewer's per-pixel averaging cannot
+    # hold an averaged level across a long segment
+    rows = step_rows(s)
+    np.testing.assert_array_equal(rows, [0, 1, 2, 4, 5, 6, 7, 8])
+    recon = s[rows][np.searchsorted(rows, np.arange(len(s)), side="right") - 1]
     np.testing.assert_array_equal(recon, s)
 
 

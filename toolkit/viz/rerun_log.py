@@ -151,6 +151,18 @@ def change_point_indices(state: np.ndarray) -> np.ndarray:
     return np.unique(np.concatenate([[0], change, [len(s) - 1]])).astype(np.int64)
 
 
+def step_rows(state: np.ndarray) -> np.ndarray:
+    """Change points plus the last row of every constant segment (sorted, unique).
+
+    The change points alone are exact under step interpolation, but the viewer
+    averages the samples that share a pixel: a one-sample dip (a rejected
+    measurement) averaged with its recovery would be held at the average until the
+    next change. The segment ends pin every level back at its own value.
+    """
+    cp = change_point_indices(state)
+    return np.unique(np.concatenate([cp, cp[1:] - 1])).astype(np.int64)
+
+
 class _Decimator:
     """Decides per series whether to decimate, and remembers what it did (for the properties)."""
 
@@ -487,7 +499,7 @@ class _Writer:
                 hi = np.array([f.nis_bounds.get(int(d), (np.nan, np.nan))[1] for d in dof])
                 both = np.stack([lo, hi], axis=1)
                 # bounds are piecewise constant (they change with the dof in eclipse): change points are exact
-                rows = change_point_indices(dof)
+                rows = step_rows(dof)
                 self.lines(
                     f"{base}/nis_bounds",
                     tm[ok][rows],
@@ -547,7 +559,7 @@ class _Writer:
                     size=1.5,
                 )
         if p.eclipse is not None and p.truth_t_ns is not None:
-            rows = change_point_indices(p.eclipse)
+            rows = step_rows(p.eclipse)
             self.lines(
                 "/sensors/eclipse",
                 np.asarray(p.truth_t_ns, np.int64)[rows],
