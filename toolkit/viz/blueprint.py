@@ -311,7 +311,8 @@ def build_blueprint(products: ReplayProducts) -> rrb.Blueprint:
         )
     control = rrb.Grid(*control_views, grid_columns=2, name="Control")
     world = rrb.Spatial3DView(
-        name=f"3D: true body axes B (solid) in {frame} (light, longer)",
+        # a tab's title is its view's name: keep it short (the labels say which axes are which)
+        name="3D",
         origin="/world",
         # LVLH is x along track, y -orbit normal, z nadir: look from behind, left and above
         # (up is -z) so that nadir points down the screen
