@@ -166,9 +166,19 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     window, stats_mask, recovery = _steady_state_selection(evals, t_eval_s, eclipse, has_truth)
 
     summary_filters: dict[str, Any] = {}
+    # NEES over [attitude, bias] needs a measured bias truth; imported bench data often fills it
+    user_md = data.metadata.get("toolkit.user", {}) if isinstance(data.metadata, dict) else {}
+    real = user_md.get("import.truth_real_fields")
+    bias_truth_real = real is None or "gyro_bias" in real
+    if has_truth and not bias_truth_real:
+        notes.append(
+            "NEES uses the attitude states only (3 dof): the recording's gyro-bias truth is filled, "
+            "not measured (metadata import.truth_real_fields)"
+        )
     for n, e in evals.items():
         o = outputs[n]
         in_win = stats_mask
+        nees_all = e.nees if bias_truth_real else e.nees_att
         meas_in_win = (inputs.meas_t_ns * 1e-9 >= window[0]) & (
             inputs.meas_t_ns * 1e-9 <= window[1]
         )
@@ -178,8 +188,8 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
         summary_filters[n] = metrics.filter_summary(
             err_att_rad=None if e.err_att_rad is None else e.err_att_rad[in_win],
             sigma_att_rad=e.sigma_att_rad[in_win],
-            nees=None if e.nees is None else e.nees[nees_mask],
-            nees_dof=6 if e.nees is not None else None,
+            nees=None if nees_all is None else nees_all[nees_mask],
+            nees_dof=(6 if bias_truth_real else 3) if nees_all is not None else None,
             nis=o.nis[meas_in_win],
             nis_dof=o.nis_dof[meas_in_win],
             rejected=o.rejected,
@@ -491,7 +501,21 @@ def build_products(result: ReplayResult, data: Any) -> ReplayProducts:
         "sigma_n_deg": ",".join(f"{x / DEG:.6g}" for x in cfg.sigma_n),
         "steady_state_window_s": str(s["steady_state_window_s"]),
     }
+    # imported bench data: its L is the input's fixed reference frame, and the fields the
+    # importer had to fill (momentum, eclipse) carry no information: leave them out
+    user_md = data.metadata.get("toolkit.user", {}) if isinstance(data.metadata, dict) else {}
+    imported = any(k.startswith("import.") for k in user_md)
+    frame = "LVLH"
+    if imported and user_md.get("import.reference_frame", "").startswith("fixed"):
+        frame = user_md.get("import.frame_name", "reference")
+    h_I = truth.cols("h_total_I_x_Nms", "h_total_I_y_Nms", "h_total_I_z_Nms") if has_truth else None
+    if h_I is not None and not np.any(h_I):
+        h_I, h_rel = None, None
+    eclipse = (truth.col("in_eclipse") > 0.5) if has_truth else None
+    if imported and eclipse is not None and not eclipse.any():
+        eclipse = None
     return ReplayProducts(
+        reference_frame=frame,
         recording=str(result.path.name),
         properties=props,
         scenario_toml=data.scenario_toml,
@@ -502,11 +526,9 @@ def build_products(result: ReplayResult, data: Any) -> ReplayProducts:
         meas_t_ns=inputs.meas_t_ns,
         meas_error_rad=meas_err,
         truth_t_ns=truth.t_ns if has_truth else None,
-        eclipse=(truth.col("in_eclipse") > 0.5) if has_truth else None,
+        eclipse=eclipse,
         pointing_error_rad=truth.cols("roll_rad", "pitch_rad", "yaw_rad") if has_truth else None,
-        h_total_I=truth.cols("h_total_I_x_Nms", "h_total_I_y_Nms", "h_total_I_z_Nms")
-        if has_truth
-        else None,
+        h_total_I=h_I,
         h_total_rel_change=h_rel,
         truth_q_BL=_truth_q_BL(truth, ch) if has_truth else None,
         control_t_ns=act.t_ns if act is not None and len(act) else None,

@@ -28,6 +28,13 @@ def summary_rows(summary: Mapping[str, Any]) -> list[list[str]]:
     return rows
 
 
+def _dof(d: float | None) -> str:
+    """' (3 dof)': the expectation a mean NEES/NIS is read against."""
+    if d is None or (isinstance(d, float) and d != d):
+        return ""
+    return f" ({d:g} dof)"
+
+
 def _fmt(x: float | None) -> str:
     return "-" if x is None else f"{x:.5f}"
 
@@ -66,7 +73,7 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
     lines.append("")
     for n, f in summary["filters"].items():
         lines.append(
-            f"- {f.get('label', n)}: mean NEES {_fmt(f.get('nees_mean'))}, mean NIS {_fmt(f.get('nis_mean'))}, "
+            f"- {f.get('label', n)}: mean NEES {_fmt(f.get('nees_mean'))}{_dof(f.get('nees_dof'))}, mean NIS {_fmt(f.get('nis_mean'))}{_dof(f.get('nis_dof_mean'))}, "
             f"rejected measurements {f.get('rejected_measurements', 0)}"
         )
     inp = summary["input"]
@@ -95,7 +102,7 @@ def print_summary(result: Any) -> None:
     c.print(t)
     for n, f in s["filters"].items():
         c.print(
-            f"{f.get('label', n)}: mean NEES {_fmt(f.get('nees_mean'))}  mean NIS {_fmt(f.get('nis_mean'))}  "
+            f"{f.get('label', n)}: mean NEES {_fmt(f.get('nees_mean'))}{_dof(f.get('nees_dof'))}  mean NIS {_fmt(f.get('nis_mean'))}{_dof(f.get('nis_dof_mean'))}  "
             f"rejected {f.get('rejected_measurements', 0)}"
         )
     inp = s["input"]
