@@ -32,7 +32,7 @@ def _dof(d: float | None) -> str:
     """' (3 dof)': the expectation a mean NEES/NIS is read against."""
     if d is None or (isinstance(d, float) and d != d):
         return ""
-    return f" ({d:g} dof)"
+    return f" ({d:.3g} dof)"
 
 
 def _fmt(x: float | None) -> str:
