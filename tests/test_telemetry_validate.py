@@ -210,7 +210,9 @@ def test_undecodable_and_unknown_channels(tmp_path):
     assert len(d.channels[S.GYRO.topic]) == 1
     assert d.report.dropped_per_topic[S.GYRO.topic] == {"undecodable": 1}
     assert d.report.unknown_topics == {"/camera": 1}
-    assert not d.report.damaged
+    # a message that does not decode is lost data (exit 3); an unknown channel is not
+    assert d.report.damaged
+    assert d.report.damage == ["/sensors/gyro: 1 rows lost (1 undecodable)"]
 
 
 @pytest.mark.parametrize(

@@ -291,6 +291,8 @@ def _merge(base: dict[str, Any], over: dict[str, Any], where: str) -> dict[str, 
 
 def _raw_scenario(name_or_path: str | Path, seen: tuple[str, ...] = ()) -> tuple[dict, str]:
     s = str(name_or_path)
+    if Path(s).is_dir():
+        raise ConfigError(f"{s}: is a directory; give a scenario .toml file or a scenario name")
     if s.endswith(".toml") or Path(s).is_file():
         p = Path(s)
         if not p.is_file():

@@ -245,6 +245,8 @@ def resolve_mapping(mapping: str | Path) -> tuple[str, str]:
     """(where, TOML text) of a mapping file path or a built-in mapping name (``broad``)."""
     s = str(mapping)
     p = Path(s)
+    if p.is_dir():
+        raise ConfigError(f"{p}: is a directory; give the mapping TOML file")
     if p.is_file():
         try:
             return str(p), p.read_text()
@@ -546,11 +548,15 @@ def base_metadata(input_path: Path, fmt: str, mapping: ImportMapping, seed: int)
 
 def detect_format(path: Path) -> str:
     """``ros2`` (MCAP with ros2msg schemas), ``mcap`` (other MCAP), ``parquet`` or ``csv``."""
+    if path.is_dir():
+        raise InputError(
+            f"{path}: is a directory; give one file (a ROS 2 MCAP, a Parquet file or a .csv table)"
+        )
     try:
         with open(path, "rb") as fh:
             head = fh.read(8)
     except FileNotFoundError:
-        raise InputError(f"{path}: input file not found") from None
+        raise InputError(f"{path}: input file not found; check the path") from None
     except OSError as exc:
         raise InputError(f"{path}: cannot read the input ({exc})") from None
     if head.startswith(MCAP_MAGIC):

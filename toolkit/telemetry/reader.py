@@ -65,7 +65,11 @@ _FOOTER_LEN = 9 + 20
 
 @dataclass
 class ReadReport:
-    """What was read, dropped, fixed and lost. Counts are messages."""
+    """What was read, dropped, fixed and lost. Counts are messages.
+
+    ``damaged``: data was lost, bytes (``damage`` says where) or rows the file holds
+    but that cannot be used (NaN, impossible, conflicting, undecodable); exit code 3.
+    """
 
     messages_per_topic: dict[str, int] = field(default_factory=dict)  # decoded and kept
     dropped_per_topic: dict[str, dict[str, int]] = field(default_factory=dict)  # reason -> count
@@ -865,6 +869,16 @@ def _s(t_ns: int | None) -> str:
     return "?" if t_ns is None else f"{t_ns / NS_PER_S:.3f} s"
 
 
+#: drop reasons that lose data (the file is then damaged: exit code 3); sorting out-of-order
+#: rows, exact duplicates and gaps lose nothing the file holds
+_LOSSY = {
+    "nan": "NaN/inf",
+    "impossible": "impossible values",
+    "conflict": "repeated time stamp with different values",
+    "undecodable": "undecodable",
+}
+
+
 def _finish(r: _Reader, validate: bool) -> RecordingData:
     rep = r.report
     for cid, k in r.orphans.items():
@@ -930,6 +944,15 @@ def _finish(r: _Reader, validate: bool) -> RecordingData:
         sigma_n = fc.sigma_n if fc is not None else None
         rep.issues.extend(V.unit_warnings(channels, t_gyro_s=t_gyro_s, sigma_n=sigma_n))
     rep.counts_exact = (not rep.damaged) or r.stats_counts is not None
+    for topic, d in rep.dropped_per_topic.items():  # rows the file holds but replay cannot use
+        lost = {k: n for k, n in d.items() if k in _LOSSY}
+        if lost:
+            rep.damaged = True
+            rep.damage.append(
+                f"{topic}: {sum(lost.values())} rows lost ("
+                + ", ".join(f"{n} {_LOSSY[k]}" for k, n in lost.items())
+                + ")"
+            )
     if r.lost_spans:
         rep.lost_time_span_ns = (min(s for s, _ in r.lost_spans), max(e for _, e in r.lost_spans))
     return RecordingData(
@@ -984,14 +1007,70 @@ def read_filter_config(metadata: Mapping[str, Any]) -> FilterConfig | None:
         raise InputError(f"metadata {FILTER_METADATA_NAME}: {exc}") from None
 
 
+def _main_damage(rep: ReadReport) -> str:
+    """The damage line that says most: the lost summary alone only explains the slow path."""
+    lines = [d for d in rep.damage if not d.startswith("no usable summary")] or rep.damage
+    return lines[0]
+
+
+def _why_nothing(data: RecordingData) -> str:
+    """Why a recording has no usable toolkit channel (damage, another tool's layout, empty)."""
+    rep = data.report
+    if rep.damaged and rep.damage:
+        return f"the file is damaged and nothing of it is readable ({_main_damage(rep)})"
+    if rep.unknown_topics:
+        shown = ", ".join(f"{k} ({n})" for k, n in list(rep.unknown_topics.items())[:4])
+        more = f" and {len(rep.unknown_topics) - 4} more" if len(rep.unknown_topics) > 4 else ""
+        return (
+            f"it holds only channels the toolkit does not read: {shown}{more}; convert a ROS 2 "
+            "bag with `toolkit import`, a CSV/Parquet table with `toolkit import --mapping`"
+        )
+    return "it holds no messages"
+
+
 def require_channels(data: RecordingData, topics: Iterable[str]) -> None:
-    """InputError naming the first missing (or empty) channel and listing what the file has."""
+    """InputError unless every channel in ``topics`` is usable for replay.
+
+    Names the first missing or empty channel (and why: rows dropped by validation,
+    damage, another tool's layout) and lists what the file has; also refuses a gyro
+    with fewer than two increments and channels whose time spans do not overlap.
+    """
+    topics = list(topics)
+    rep = data.report
     for t in topics:
         cd = data.channels.get(t)
-        if cd is None or len(cd) == 0:
-            have = (
-                ", ".join(f"{k} ({len(v)})" for k, v in data.channels.items() if len(v))
-                or "no toolkit channels"
-            )
+        if cd is not None and len(cd) > 0:
+            continue
+        have = ", ".join(f"{k} ({len(v)})" for k, v in data.channels.items() if len(v))
+        if not have:
+            raise InputError(f"{data.path}: channel {t} is missing; {_why_nothing(data)}")
+        dropped = rep.dropped_per_topic.get(t, {})
+        if cd is not None and dropped:
+            why = ", ".join(f"{n} {reason}" for reason, n in dropped.items())
+            state = f"has no usable row (all dropped: {why})"
+        else:
             state = "is empty" if cd is not None else "is missing"
-            raise InputError(f"{data.path}: channel {t} {state}; the file has {have}")
+        damaged = (
+            f"; the file is damaged ({_main_damage(rep)})" if rep.damaged and rep.damage else ""
+        )
+        raise InputError(f"{data.path}: channel {t} {state}; the file has {have}{damaged}")
+    g = data.channels.get(S.GYRO.topic)
+    if S.GYRO.topic in topics and g is not None and len(g) < 2:
+        raise InputError(
+            f"{data.path}: channel {S.GYRO.topic} has {len(g)} increment; replay needs at least two"
+        )
+    # every channel needs two samples in the span they share (else no propagation between
+    # two corrections, or a navigation frame extrapolated from elsewhere)
+    spans = {t: (int(data.channels[t].t_ns[0]), int(data.channels[t].t_ns[-1])) for t in topics}
+    a0 = max(a for a, _ in spans.values())
+    b0 = min(b for _, b in spans.values())
+    for t in topics:
+        tn = data.channels[t].t_ns
+        inside = int(np.searchsorted(tn, b0, side="right") - np.searchsorted(tn, a0, side="left"))
+        if inside < 2:
+            shown = ", ".join(f"{k} {_s(a)} - {_s(b)}" for k, (a, b) in spans.items())
+            common = f"share only {_s(a0)} - {_s(b0)}" if a0 <= b0 else "share no time span"
+            raise InputError(
+                f"{data.path}: channels {', '.join(spans)} {common} ({shown}), with {inside} "
+                f"sample(s) of {t} in it; replay needs at least two of each over the same interval"
+            )

@@ -241,6 +241,19 @@ def convert_ros2(
     elif ref_topic:
         report.append(f"reference: topic '{ref_topic}' gave no orientation")
     damaged |= d1
+    if ref is None and mapping.attitude_sensor.source == "synthesized":
+        # say what the bag lacks: the mapping's generic message would point at [reference],
+        # which is a table key
+        raise InputError(
+            f"{path}: no reference attitude to synthesize the attitude sensor from: "
+            + (
+                f"topic '{ref_topic}' gave no orientation"
+                if ref_topic
+                else "no geometry_msgs QuaternionStamped or PoseStamped channel"
+            )
+            + f" (topics: {', '.join(f'{t} ({s})' for t, s in topics.items())}); record one, or "
+            "name an Imu topic with a valid orientation as [ros2].reference_topic in a mapping"
+        )
 
     md = base_metadata(path, "ros2-mcap", mapping, seed)
     md["import.gyro"] = f"{imu_topic}: angular_velocity integrated ({rule})"

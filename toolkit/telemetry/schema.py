@@ -377,7 +377,9 @@ class ChannelData:
 
     def __post_init__(self) -> None:
         self.t_ns = np.asarray(self.t_ns, dtype=np.int64)
-        self.values = np.asarray(self.values, dtype=np.float64).reshape(len(self.t_ns), -1)
+        vals = np.asarray(self.values, dtype=np.float64)
+        # an empty channel (every row dropped) keeps its field count: reshape(0, -1) cannot
+        self.values = vals.reshape(len(self.t_ns), -1 if vals.size else len(self.spec.fields))
         if self.values.shape[1] != len(self.spec.fields):
             raise ValueError(
                 f"{self.spec.topic}: {self.values.shape[1]} value columns for {len(self.spec.fields)} fields"

@@ -5,7 +5,8 @@ cleaned arrays plus counts; every fix becomes one line in ``ReadReport.issues``:
 
 - rows with NaN/inf dropped (``nan``);
 - physically impossible rows dropped (``impossible``): Euler angle magnitude > pi
-  (pitch > pi/2), quaternion norm off by > 1e-3, gyro increment implying > 10 rad/s;
+  (pitch > pi/2), quaternion norm off by > 1e-3, gyro increment implying > 10 rad/s,
+  navigation with r = 0 or r parallel to v (no LVLH frame);
 - out-of-order timestamps sorted (stable; ``out_of_order_fixed`` counts rows that
   arrived earlier than an already seen time);
 - exact duplicates (same time, same values) dropped (``duplicate``); same time with
@@ -56,6 +57,13 @@ def impossible_rows(
         q = values[:, i : i + 4]
         norm = np.sqrt(np.einsum("ij,ij->i", q, q))
         bad |= np.abs(norm - 1.0) > QUAT_NORM_TOL
+    if spec is S.NAVIGATION:
+        # LVLH needs r != 0 and r not parallel to v (z = -r/|r|, y = -(r x v)/|r x v|);
+        # tiny values are fine (imports use r = (0,0,-1) m, v = (1,0,0) m/s)
+        r, vel = values[:, 0:3], values[:, 3:6]
+        bad |= ~(np.einsum("ij,ij->i", r, r) > 0)
+        h = np.cross(r, vel)
+        bad |= ~(np.einsum("ij,ij->i", h, h) > 0)
     if spec is S.GYRO and t_gyro_s is not None and t_gyro_s > 0:
         sq = np.einsum("ij,ij->i", values, values)
         bad |= sq > (MAX_GYRO_RATE_RAD_S * t_gyro_s) ** 2
@@ -111,6 +119,7 @@ def clean_channel(
         dropped["impossible"] = dropped.get("impossible", 0) + k
         what = {
             S.GYRO.topic: f"increments implying > {MAX_GYRO_RATE_RAD_S:g} rad/s",
+            S.NAVIGATION.topic: "r = 0 or r parallel to v: no LVLH frame",
         }.get(topic, "|roll|,|yaw| > pi, |pitch| > pi/2 or |q| off by > 1e-3")
         issues.append(f"{topic}: dropped {k} rows with impossible values ({what})")
         t, v = t[~bad], v[~bad]
@@ -188,7 +197,10 @@ def unit_warnings(
     g, nav = channels.get(S.GYRO.topic), channels.get(S.NAVIGATION.topic)
     if g is not None and nav is not None and len(g) > 10 and len(nav) > 2:
         r, vel = nav.values[:, :3], nav.values[:, 3:6]
-        n_orb = float(np.median(np.linalg.norm(np.cross(r, vel), axis=1) / np.sum(r * r, axis=1)))
+        r2 = np.sum(r * r, axis=1)
+        ok = r2 > 0  # clean_channel drops r = 0; unit_warnings may also see raw channels
+        h = np.linalg.norm(np.cross(r[ok], vel[ok]), axis=1)
+        n_orb = float(np.median(h / r2[ok])) if ok.any() else 0.0
         span_s = (g.t_ns[-1] - g.t_ns[0]) / NS_PER_S + (t_gyro_s or 0.0)
         if n_orb > 0 and span_s > 0:
             ratio = float(np.linalg.norm(g.values.sum(axis=0)) / span_s / n_orb)
