@@ -388,7 +388,7 @@ CASES = [
         lambda p: p.write_text(_csv()),
         ["import", "{in}", "-o", "{in}/o.mcap", "--mapping", "broad"],
         2,
-        "o.mcap",
+        "a.csv is a file, not a directory",
     ),
 ]
 

@@ -308,6 +308,8 @@ def write_recording(
     which a chunk is closed. The file appears under ``path`` only when complete.
     """
     path = Path(path)
+    if path.parent.exists() and not path.parent.is_dir():
+        raise InputError(f"{path}: {path.parent} is a file, not a directory; choose another path")
     if not path.parent.is_dir():
         raise InputError(f"{path}: output directory {path.parent} does not exist; create it first")
     if chunk_size < 1:
