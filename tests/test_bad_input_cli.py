@@ -378,9 +378,41 @@ CASES = [
         "replay-output-in-missing-directory",
         "a.mcap",
         lambda p: shutil.copy(GOLDEN, p),
-        ["replay", "{in}", "-q", "-o", "{tmp}/no/such/o.rrd"],
+        ["replay", "{in}", "-q", "-o", "{in}"],
         2,
-        "does not exist",
+        "that is the input recording",
+    ),
+    (
+        "replay-summary-over-the-input",  # any output flag, not only -o
+        "s.mcap",
+        lambda p: shutil.copy(GOLDEN, p),
+        ["replay", "{in}", "-q", "-o", "{tmp}/o.rrd", "--summary-json", "{in}"],
+        2,
+        "that is the input recording",
+    ),
+    (
+        "t-update-longer-than-the-record",
+        "g.mcap",
+        lambda p: shutil.copy(GOLDEN, p),
+        ["replay", "{in}", "-q", "-o", "{tmp}/o.rrd", "--t-update", "1e9"],
+        2,
+        "no correction would ever be made",
+    ),
+    (
+        "view-an-empty-mcap",
+        "e.mcap",
+        lambda p: p.write_bytes(b""),
+        ["view", "--web", "--no-browser", "{in}"],
+        2,
+        "the file is empty",
+    ),
+    (
+        "view-junk-as-rrd",
+        "j.rrd",
+        lambda p: p.write_bytes(b"not a recording"),
+        ["view", "--web", "--no-browser", "{in}"],
+        2,
+        "not a Rerun recording",
     ),
     (
         "import-output-under-a-file",  # the parent "directory" is a file: cannot be created
@@ -462,3 +494,38 @@ def test_replay_nan_rows_is_a_partial_result(tmp_path, capsys):
     assert s["dropped_per_topic"] == {S.GYRO.topic: {"nan": 10}}
     assert "/sensors/gyro: 10 rows lost (10 NaN/inf)" in s["damage"]
     assert _digest(inp) == before
+
+
+def test_flag_errors_name_the_flag(tmp_path, capsys):
+    """Flags that cannot work fail before any work, naming the flag."""
+    for argv, fragment in (
+        (["replay", str(GOLDEN), "-q", "-o", str(tmp_path / "o.rrd"), "--filters", ","], "--filters"),
+        (
+            ["montecarlo", "--runs", "2", "--duration", "60", "--scheduler", "junk", "-q",
+             "-o", str(tmp_path / "mc.parquet")],
+            "--scheduler junk",
+        ),
+    ):  # fmt: skip
+        rc = main(argv)
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(lines) == 1 and fragment in lines[0], lines
+    assert not list(tmp_path.iterdir())
+
+
+def test_missing_output_directories_are_created(tmp_path, capsys):
+    out = tmp_path / "new" / "dir"
+    assert (
+        main(
+            [
+                "replay",
+                str(GOLDEN),
+                "-q",
+                "-o",
+                str(out / "o.rrd"),
+                "--summary-json",
+                str(out / "s.json"),
+            ]
+        )
+        == 0
+    )
+    assert (out / "o.rrd").stat().st_size > 0 and (out / "s.json").stat().st_size > 0

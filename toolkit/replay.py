@@ -88,10 +88,20 @@ def _resolve_filter_config(
             k = t_up / t_att
             if abs(k - round(k)) > 1e-6 or round(k) < 1:
                 raise ConfigError(
-                    f"--t-update {t_up:g}: the attitude sensors in {path.name} sample every "
+                    f"--t-update {t_up:g}: the attitude sensors in {path} sample every "
                     f"{t_att:g} s, so T_up must be a whole multiple of it (e.g. "
                     f"{max(1, math.floor(k)) * t_att:g} or {max(1, math.ceil(k)) * t_att:g})"
                 )
+        span_s = (
+            float(inputs.meas_t_ns[-1] - inputs.meas_t_ns[0]) * 1e-9
+            if len(inputs.meas_t_ns)
+            else 0.0
+        )
+        if t_up > span_s:
+            raise ConfigError(
+                f"--t-update {t_up:g}: longer than the attitude-sensor record in {path} "
+                f"({span_s:g} s), so no correction would ever be made"
+            )
         over["t_update_s"] = t_up
     if len(inputs.gyro_t_ns) > 1:
         dt = float(np.median(np.diff(inputs.gyro_t_ns))) * 1e-9
@@ -109,6 +119,37 @@ def _resolve_filter_config(
         except TypeError as exc:
             raise ConfigError(f"filter settings: {exc}") from None
     return cfg
+
+
+def _check_outputs(path: Path, opts: ReplayOptions) -> None:
+    """Refuse unusable output paths before any work: never the input, never a directory.
+
+    Missing parent directories are created when the outputs are written.
+    """
+    if not opts.filters:
+        raise ConfigError(
+            "--filters: no filter named; choose from sskf, ekf (e.g. --filters sskf,ekf)"
+        )
+    src = path.resolve()
+    for flag, out in (
+        ("-o", opts.rrd_path),
+        ("--parquet", opts.parquet_path),
+        ("--summary-json", opts.summary_json_path),
+    ):
+        if out is None:
+            continue
+        out = Path(out)
+        if out.resolve() == src:
+            raise ConfigError(
+                f"{flag} {out}: that is the input recording; choose another output name"
+            )
+        if out.is_dir():
+            raise ConfigError(f"{flag} {out}: is a directory; give a file name")
+        parent = next((p for p in out.resolve().parents if p.exists()), None)
+        if parent is not None and not parent.is_dir():
+            raise ConfigError(
+                f"{flag} {out}: {parent} is a file, not a directory; choose another path"
+            )
 
 
 def run_filters(
@@ -148,6 +189,7 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
 
     opts = opts or ReplayOptions()
     path = Path(path)
+    _check_outputs(path, opts)
     data = read_recording(path)
     require_channels(data, REQUIRED)
     ch = data.channels

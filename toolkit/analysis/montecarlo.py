@@ -355,10 +355,11 @@ def run_campaign(
                 ) from None
             try:
                 client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
+                # ValueError/TypeError: an address Dask cannot parse (e.g. no port)
                 raise ToolkitError(
-                    f"--scheduler {scheduler}: cannot connect ({exc}); check the address and that "
-                    "the scheduler is running"
+                    f"--scheduler {scheduler}: cannot connect ({exc}); give an address like "
+                    "tcp://HOST:8786 of a running Dask scheduler"
                 ) from None
             try:
                 futs = client.map(fn, [scenario] * runs, range(runs), [seed] * runs, pure=False)

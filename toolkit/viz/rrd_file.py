@@ -20,11 +20,7 @@ def rrd_recording(path: Path, recording_id: str) -> Iterator[rr.RecordingStream]
     SDK has written the footer, so an error or Ctrl-C leaves no partial
     ``.rrd``. Unwritable paths raise one-line :class:`ToolkitError`.
     """
-    path = Path(path)
-    if not path.parent.exists():
-        raise ToolkitError(
-            f"{path}: directory {path.parent} does not exist; create it or choose another path"
-        )
+    path = Path(path)  # a missing parent directory is created, as for every other output
     # the default properties carry the wall-clock start time: leave them out for determinism
     rec = rr.RecordingStream("toolkit", recording_id=recording_id, send_properties=False)
     with atomic_path(path) as tmp:

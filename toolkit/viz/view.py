@@ -130,7 +130,27 @@ def _check_file(path: Path) -> Path:
         raise ToolkitError(
             f"{path}: cannot view a '{path.suffix}' file; give a .rrd (from `toolkit replay`) or a .mcap"
         )
+    # the viewer would serve an empty page for a file it cannot read: look at the magic first
+    magic = {".rrd": b"RRF", ".rbl": b"RRF", ".mcap": b"\x89MCAP"}.get(path.suffix.lower())
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(8)
+    except OSError as exc:
+        raise ToolkitError(f"{path}: cannot read ({exc.strerror})") from None
+    if not head:
+        raise ToolkitError(f"{path}: the file is empty; give a recording with data")
+    if magic is not None and not head.startswith(magic):
+        kind = "Rerun recording" if magic == b"RRF" else "MCAP file"
+        raise ToolkitError(f"{path}: not a {kind} (bad magic bytes); is it the right file?")
     return path
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: the server gets SIGTERM if toolkit dies (it lives in its own session)."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def view(
@@ -215,6 +235,7 @@ def _run_server(
                 stderr=subprocess.STDOUT,
                 start_new_session=True,  # own process group: one killpg stops all of it
                 env=env,
+                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
             )
         try:
             if port is not None and url is not None:
