@@ -349,3 +349,15 @@ def test_rerun_mcap_info_and_convert(recording, tmp_path):
     for ch in S.CHANNELS:  # the protobuf field names survive as struct fields
         for f in ch.fields:
             assert f'"{f.name}"' in full.stdout, f.name
+
+
+def test_foxglove_schema_sets_equal_mcap_protobuf_support() -> None:
+    """The writer builds the foxglove FileDescriptorSets itself; they equal the mcap library's."""
+    from foxglove_schemas_protobuf.Log_pb2 import Log
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    from toolkit.telemetry.writer import _foxglove_schema
+
+    for cls in (PoseInFrame, Log):
+        assert _foxglove_schema(cls) == build_file_descriptor_set(cls).SerializeToString()

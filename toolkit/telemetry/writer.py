@@ -212,9 +212,26 @@ def _event_payloads(events: Sequence[EventLike]) -> list[bytes]:
 
 
 def _foxglove_schema(cls: Any) -> bytes:
-    from mcap_protobuf.schema import build_file_descriptor_set
+    """Serialized ``FileDescriptorSet`` of a message class: its file after its dependencies.
 
-    return build_file_descriptor_set(cls).SerializeToString()
+    The same set mcap-protobuf-support builds (a test compares the bytes), without
+    making that package a dependency of the writer.
+    """
+    from google.protobuf import descriptor_pb2
+
+    fds = descriptor_pb2.FileDescriptorSet()
+    seen: set[str] = set()
+
+    def add(fd: Any) -> None:
+        if fd.name in seen:
+            return
+        seen.add(fd.name)
+        for dep in fd.dependencies:
+            add(dep)
+        fd.CopyToProto(fds.file.add())
+
+    add(cls.DESCRIPTOR.file)
+    return fds.SerializeToString()
 
 
 # --- metadata ------------------------------------------------------------------------------
