@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+# Pillow is not blocked: rerun-sdk, a core dependency, requires it
 TEST_ONLY = (
     "mcap_protobuf",
     "mcap_ros2",
@@ -19,7 +20,6 @@ TEST_ONLY = (
     "dask",
     "playwright",
     "pytest",
-    "PIL",
 )
 
 SCRIPT = """
