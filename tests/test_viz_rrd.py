@@ -472,3 +472,15 @@ def test_control_views_zoom_past_the_initial_transient(products):
     assert robust_range(products, [(t, np.zeros_like(torque))]) is None
     lo, hi = robust_range(products, [(t, np.abs(torque))], from_zero=True)
     assert lo == 0.0 and hi == pytest.approx(ref)
+
+
+def test_euler_views_are_unwrapped_across_the_180_degree_cut():
+    from toolkit.viz.rerun_log import unwrapped_deg
+
+    yaw = np.deg2rad(np.r_[170.0, 179.0, -179.0, -170.0, np.nan, -160.0])
+    a = np.stack([np.zeros(6), np.zeros(6), yaw], axis=1)
+    out = unwrapped_deg(a)
+    np.testing.assert_allclose(out[[0, 1, 2, 3, 5], 2], [170.0, 179.0, 181.0, 190.0, 200.0])
+    assert np.isnan(out[4, 2])
+    small = np.deg2rad(np.random.default_rng(1).normal(size=(50, 3)))
+    np.testing.assert_allclose(unwrapped_deg(small), small / DEG, rtol=0, atol=0)

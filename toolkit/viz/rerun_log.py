@@ -126,6 +126,21 @@ def _minmax_indices_1d(t_ns, y, bucket_ns):  # pragma: no cover - compiled; .py_
     return out[:k]
 
 
+def unwrapped_deg(angles_rad: np.ndarray) -> np.ndarray:
+    """Euler angles (N, 3) rad -> deg, each column unwrapped across the +-180 deg cut.
+
+    A body turning through the cut (bench data, large attitudes) would otherwise
+    draw full-height vertical lines; small angles are unchanged. NaN rows stay
+    NaN and do not break the unwrapping of the rows around them.
+    """
+    a = np.array(angles_rad, dtype=np.float64, copy=True)
+    for j in range(a.shape[1]):
+        ok = np.isfinite(a[:, j])
+        if ok.sum() > 1:
+            a[ok, j] = np.unwrap(a[ok, j])
+    return a / DEG
+
+
 def minmax_indices(t_ns: np.ndarray, values: np.ndarray, bucket_ns: int) -> np.ndarray:
     """Rows to keep so that each bucket's min and max of every column survive.
 
@@ -451,7 +466,7 @@ class _Writer:
             self.lines(
                 f"/estimate/{f.name}/euler_BL_deg",
                 t,
-                f.est_euler_BL_rad / DEG,
+                unwrapped_deg(f.est_euler_BL_rad),
                 names=[f"{f.label} {a}" for a in AXES],
                 colors=list(AXIS_COLORS),
             )
@@ -597,7 +612,7 @@ class _Writer:
             self.lines(
                 "/control/pointing_error_deg",
                 tt,
-                p.pointing_error_rad / DEG,
+                unwrapped_deg(p.pointing_error_rad),
                 names=[f"pointing {a}" for a in AXES],
                 colors=list(AXIS_COLORS),
             )
