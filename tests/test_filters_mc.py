@@ -61,6 +61,29 @@ def test_rms_error_matches_reported_sigma(campaign, name: str) -> None:
 
 
 @pytest.mark.slow
+def test_sskf_rms_error_matches_sigma_with_large_readout_noise() -> None:
+    """S_e = 1 (sigma_e = sigma_n): only 1 - (1 + S_e^2) zeta^-2 of each correction may be
+    carried forward (MODEL.md, the paper's third gain); carrying all of (1 - zeta^-2) r, as
+    the filter did before, gave an RMS error 1.28 x its reported sigma on every axis."""
+    sn = 0.05 * DEG
+    cfg = paper_config(sigma_e=sn, sigma_n=(sn, sn, sn))
+    rng = np.random.default_rng(SEED + 2)
+    err, sig = [], []
+    for _ in range(20):
+        d = make_data(rng, duration_s=1200.0, cfg=cfg)  # true bias 0 = the initial estimate
+        out, _ = run_sskf(d.inputs, cfg)
+        sel = out.t_ns * 1e-9 > 300.0  # attitude gain ~0.5 per 3 s: settled in seconds
+        err.append(attitude_errors(out.q_BI, d.C_BI_true)[sel])
+        sig.append(out.sigma_att_rad[sel])
+    err, sig = np.concatenate(err), np.concatenate(sig)
+    ratio = np.sqrt(np.mean(err**2, axis=0)) / np.sqrt(np.mean(sig**2, axis=0))
+    assert np.all(np.abs(ratio - 1.0) < 0.10), ratio
+    # and the saw-tooth itself, not only its mean: errors inside 1 sigma 68 % of the time
+    inside = np.mean(np.abs(err) < sig, axis=0)
+    assert np.all(np.abs(inside - 0.6827) < 0.05), inside
+
+
+@pytest.mark.slow
 def test_ekf_nees_and_nis_inside_chi_square_bounds(campaign) -> None:
     _, res = campaign
     nees, nis, dof = [], [], []

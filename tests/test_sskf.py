@@ -126,6 +126,42 @@ def test_reported_sigma_is_the_saw_tooth_of_the_closed_form() -> None:
     assert c[0, 1] == 0.0 and c[0, 4] == 0.0
 
 
+def test_readout_part_of_the_correction_is_taken_back_by_the_next_gyro_step() -> None:
+    """The paper's gain vector [1 - zeta^-2, S_u/(zeta T), (S_e/zeta)^2] (MODEL.md): the
+    correction is (1 - zeta^-2) r at the corrected sample, and (1 - (1 + S_e^2) zeta^-2) r
+    of it (plus the bias step's T S_u/(zeta T) r) is carried to the next gyro sample."""
+    sn = 0.05 * DEG
+    cfg = paper_config(sigma_e=sn, sigma_n=(sn, sn, sn))  # S_e = 1: the parts differ by ~40 %
+    par, _, ss = sskf_params(cfg)
+    x = 1e-6  # roll residual (rad): second-order terms ~ x^2, far below the tolerance
+    n = 50
+    eul = np.zeros((2, 3))
+    eul[1, 0] = x
+    inp = FilterInputs(
+        gyro_t_ns=np.arange(1, n + 1, dtype=np.int64) * 100_000_000,
+        gyro_dtheta_B_rad=np.zeros((n, 3)),
+        meas_t_ns=np.array([1_000_000_000, 4_000_000_000], dtype=np.int64),  # init, epoch
+        meas_euler_BL_rad=eul,
+        meas_C_LI=np.repeat(np.eye(3)[None], 2, 0),
+        init_C_LI=np.eye(3),
+    )
+    out, _ = run_sskf(inp, cfg)
+    assert out.meas_used.tolist() == [False, True]
+    roll = rotations.dcm_to_euler321(rotations.quat_to_dcm(out.q_BI))[:, 0]
+    k = 39  # t = 4.0 s
+    np.testing.assert_allclose(roll[k], ss.gain_theta[0] * x, rtol=1e-5)
+    carried = 1.0 - (1.0 + ss.s_e[0] ** 2) / ss.zeta[0] ** 2
+    np.testing.assert_allclose(carried, ss.gain_theta[0] - ss.gain_readout[0], rtol=1e-12)
+    expect = (carried + cfg.t_gyro_s * ss.gain_bias[0]) * x
+    np.testing.assert_allclose(roll[k + 1], expect, rtol=1e-5)
+    assert abs(roll[k + 1] - roll[k]) > 0.3 * x  # the readout part is not small here
+    # later steps only integrate the bias estimate
+    np.testing.assert_allclose(
+        np.diff(roll[k + 1 :]), cfg.t_gyro_s * ss.gain_bias[0] * x, rtol=1e-5
+    )
+    assert par[K.P_GR] == ss.gain_readout[0]
+
+
 def test_update_epochs_with_jittered_sensor_times() -> None:
     """Every T_up = 3 s on the grid of the first measurement, with +-0.1 s sensor jitter."""
     cfg = paper_config()

@@ -42,7 +42,9 @@ F_EMA = 12  # 3: smoothed bias-corrected increment (rad per gyro period)
 F_EXTRA = 15  # 3: variance added by bridged gyro gaps since the axis's last correction (SSKF)
 F_P = 18  # 36: EKF covariance of [eps, db], row-major 6x6
 F_GAP = 54  # 1: time bridged since the last gyro sample (s)
-N_F = 55
+F_RD = 55  # 3: SSKF readout part of the last correction, removed again by the next gyro step (rad)
+F_RDP = 58  # 1: 1.0 while F_RD is pending, else 0.0
+N_F = 59
 # int state
 I_FLAG = 0  # 0 nothing yet, 1 provisional (from init_C_LI), 2 initialised from a measurement
 I_HAS_RATE = 1  # EMA holds a rate
@@ -79,6 +81,7 @@ P_PFWD = 19  # 3: P_fwd
 P_PTBF = 22  # 3: P_tb,fwd
 P_PBB = 25  # 3: P_bb(+)
 P_PTBP = 28  # 3: P_tb(+)
+P_GR = 31  # 3: gain_readout (S_e / zeta)^2
 # EKF
 P_P0A = 10  # initial attitude variance
 P_P0B = 11  # initial bias variance
@@ -86,7 +89,7 @@ P_GATE = 12  # NIS gate per axis
 P_QA = 13  # per-step Var beta
 P_QAB = 14  # per-step Cov(beta, alpha)
 P_QB = 15  # per-step Var alpha
-N_P = 31
+N_P = 34
 # integer parameters
 Q_TG_NS = 0
 Q_TUP_NS = 1
@@ -364,10 +367,17 @@ def bridge(fs: np.ndarray, g: float, par: np.ndarray, s9: np.ndarray, t9: np.nda
     Leaves the bridging DCM in ``s9``; returns the variance this adds to each
     attitude axis: the rate error is common to the whole gap, so after a total
     bridged time G the variance is ``Var(rate) G^2`` (increments of it here).
+    Drops a pending SSKF readout correction (``F_RD``, see :func:`sskf_kernel`).
     """
     f = g / par[P_TG]
     rotvec_dcm(fs[F_EMA] * f, fs[F_EMA + 1] * f, fs[F_EMA + 2] * f, s9)
     left_mul_c(s9, fs, t9)
+    # SSKF: the increment that would have removed the corrected sample's readout error from
+    # the accumulated angle is among the lost samples, so that error stays in the estimate
+    # and the readout part of the correction (F_RD) stays valid: nothing left to remove
+    for i in range(3):
+        fs[F_RD + i] = 0.0
+    fs[F_RDP] = 0.0
     g0 = fs[F_GAP]
     fs[F_GAP] = g0 + g
     return par[P_BRIDGE] * ((g0 + g) * (g0 + g) - g0 * g0)
@@ -448,6 +458,22 @@ def mul_tuple(a: tuple, c: tuple) -> tuple:
         a[6] * c[0] + a[7] * c[3] + a[8] * c[6],
         a[6] * c[1] + a[7] * c[4] + a[8] * c[7],
         a[6] * c[2] + a[7] * c[5] + a[8] * c[8],
+    )
+
+
+@njit(cache=True)
+def small_rotation_tuple(d0: float, d1: float, d2: float, c: tuple) -> tuple:
+    """:func:`small_rotation_inplace` on a 9-tuple: ``(I - [d x]) c``."""
+    return (
+        c[0] + d2 * c[3] - d1 * c[6],
+        c[1] + d2 * c[4] - d1 * c[7],
+        c[2] + d2 * c[5] - d1 * c[8],
+        -d2 * c[0] + c[3] + d0 * c[6],
+        -d2 * c[1] + c[4] + d0 * c[7],
+        -d2 * c[2] + c[5] + d0 * c[8],
+        d1 * c[0] - d0 * c[3] + c[6],
+        d1 * c[1] - d0 * c[4] + c[7],
+        d1 * c[2] - d0 * c[5] + c[8],
     )
 
 
@@ -769,6 +795,8 @@ def sskf_meas(
                     # correct it, but the axis's sigma keeps growing (conservative)
                     d[i] = par[P_GT + i] * r[i]
                     fs[F_B + i] -= par[P_GB + i] * r[i]
+                    fs[F_RD + i] += par[P_GR + i] * r[i]
+                    fs[F_RDP] = 1.0
                 continue
             ptt, ptb, pbb = axis_cov_at(fs, ist, par, tm, i)
             sn = par[P_SN + i]
@@ -778,6 +806,11 @@ def sskf_meas(
             nis += r[i] * r[i] / s
             d[i] = par[P_GT + i] * r[i]  # delta_i = (1 - zeta^-2) r_i (eq. 24)
             fs[F_B + i] -= par[P_GB + i] * r[i]  # eq. 25
+            # readout part (S_e/zeta)^2 r_i of the correction: it corrects the current
+            # sample's readout error, which the next increment removes from the accumulated
+            # angle by itself, so the next gyro step takes this part back (sskf_kernel)
+            fs[F_RD + i] += par[P_GR + i] * r[i]
+            fs[F_RDP] = 1.0
             ist[I_T_CORR + i] = tm
             fs[F_EXTRA + i] = 0.0
         small_rotation_inplace(d[0], d[1], d[2], fs[F_C : F_C + 9], sc[0:9])
@@ -941,6 +974,17 @@ def sskf_kernel(
                 fs[F_EXTRA + i] += dvar
             c = load9(fs, F_C)
         fs[F_GAP] = 0.0
+        if fs[F_RDP] != 0.0:
+            # the paper's gain vector [1 - zeta^-2, S_u/(zeta T), (S_e/zeta)^2]: this increment
+            # carries e_k+1 - e_k, removing the corrected sample's readout error e_k itself,
+            # so the part of the last correction that estimated it is taken back; net carried
+            # forward: 1 - (1 + S_e^2) zeta^-2 of r (what P_fwd / dropout_variance assume)
+            c = orthonormalize_tuple(
+                small_rotation_tuple(-fs[F_RD], -fs[F_RD + 1], -fs[F_RD + 2], c)
+            )
+            for i in range(3):
+                fs[F_RD + i] = 0.0
+            fs[F_RDP] = 0.0
         c, a, th0, th1, th2, e0, e1, e2 = gyro_step(
             c, fs[F_EMA], fs[F_EMA + 1], fs[F_EMA + 2], dth[k, 0], dth[k, 1], dth[k, 2],
             fs[F_B], fs[F_B + 1], fs[F_B + 2], tg, alpha, ist[I_HAS_RATE] == 1,

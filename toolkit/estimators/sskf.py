@@ -11,6 +11,15 @@ Correction every T_up, per axis i with a measurement (eqs. 22-28)::
     C(+) = (I - [delta x]) C(-),  delta_i = (1 - zeta_i^-2) r_i
     b(+)_i = b(-)_i - S_u,i / (zeta_i T_up) r_i
 
+and the paper's third gain (S_e,i / zeta_i)^2 (MODEL.md): that part of the
+correction estimates the readout error e_k of the corrected gyro sample, which
+sits on the accumulated angle and leaves the estimate by itself with the next
+increment (it carries e_{k+1} - e_k). The next gyro step therefore rotates it back,
+``C <- (I + [rho x]) C``, ``rho_i = (S_e,i / zeta_i)^2 r_i``, so the correction carried
+forward is ``(1 - (1 + S_e,i^2) zeta_i^-2) r_i``: the split ``p_theta_fwd`` and
+``dropout_variance`` assume. If gyro samples are lost after the correction (the gap
+is bridged) the removing increment is lost with them, and the readout part stays.
+
 Decisions (shared with :mod:`toolkit.estimators.ekf`, implemented in
 :mod:`toolkit.estimators._kernels`):
 
@@ -66,7 +75,7 @@ from toolkit.estimators.types import F64, I64, FilterInputs, FilterOutput
 class SskfState:
     """Everything the SSKF carries between calls (treat as opaque; never mutated after return).
 
-    floats (55,), ints (11,): layout ``_kernels.F_*`` / ``_kernels.I_*``; par, ipar: the
+    floats (59,), ints (11,): layout ``_kernels.F_*`` / ``_kernels.I_*``; par, ipar: the
     gains and noise terms computed once from ``cfg``.
     """
 
@@ -106,6 +115,7 @@ def sskf_params(cfg: FilterConfig) -> tuple[np.ndarray, np.ndarray, SteadyState]
     par[K.P_PTBF : K.P_PTBF + 3] = ss.p_theta_bias_fwd
     par[K.P_PBB : K.P_PBB + 3] = ss.p_bias_post
     par[K.P_PTBP : K.P_PTBP + 3] = ss.p_theta_bias_post
+    par[K.P_GR : K.P_GR + 3] = ss.gain_readout
     return par, R.int_params(cfg), ss
 
 
