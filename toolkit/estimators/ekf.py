@@ -53,7 +53,7 @@ from toolkit.estimators.types import F64, I64, FilterInputs, FilterOutput
 class EkfState:
     """Everything the EKF carries between calls (opaque; never mutated after return).
 
-    floats (55,) holds the attitude, bias, smoothed rate and the 6x6 covariance
+    floats (59,) holds the attitude, bias, smoothed rate and the 6x6 covariance
     (``_kernels.F_P``); ints (11,) the times, flags and step counter.
     """
 
