@@ -727,6 +727,46 @@ def axis_cov_at(fs: np.ndarray, ist: np.ndarray, par: np.ndarray, t: int, i: int
     )  # fmt: skip
 
 
+@njit(cache=True, inline="always")
+def clear_meas_row(
+    m: int,
+    e0: float,
+    e1: float,
+    e2: float,
+    m_used: np.ndarray,
+    m_innov: np.ndarray,
+    m_isig: np.ndarray,
+    m_nis: np.ndarray,
+    m_dof: np.ndarray,
+) -> int:
+    """Reset sample ``m``'s output row (no correction yet); returns how many axes it measured."""
+    for i in range(3):
+        m_innov[m, i] = np.nan
+        m_isig[m, i] = np.nan
+    m_nis[m] = np.nan
+    m_dof[m] = 0
+    m_used[m] = False
+    return (
+        (0 if math.isnan(e0) else 1) + (0 if math.isnan(e1) else 1) + (0 if math.isnan(e2) else 1)
+    )
+
+
+@njit(cache=True, inline="always")
+def correction_due(ist: np.ndarray, tm: int, nvalid: int) -> bool:
+    """The epoch rule both filters share (so they correct at the same samples).
+
+    Due at the first measurement at or after the next epoch, less half the last
+    sensor interval (jitter), once initialised, never at the initialising sample.
+    Inlined: the per-sample path makes no call.
+    """
+    return (
+        nvalid > 0
+        and ist[I_FLAG] == 2
+        and ist[I_T_INIT] != tm
+        and tm >= ist[I_NEXT_DUE] - (tm - ist[I_T_MEAS]) // 2
+    )
+
+
 @njit(cache=True)
 def sskf_meas(
     m: int,
@@ -750,15 +790,7 @@ def sskf_meas(
     e0 = eul[m, 0]
     e1 = eul[m, 1]
     e2 = eul[m, 2]
-    nvalid = (
-        (0 if math.isnan(e0) else 1) + (0 if math.isnan(e1) else 1) + (0 if math.isnan(e2) else 1)
-    )
-    for i in range(3):
-        m_innov[m, i] = np.nan
-        m_isig[m, i] = np.nan
-    m_nis[m] = np.nan
-    m_dof[m] = 0
-    m_used[m] = False
+    nvalid = clear_meas_row(m, e0, e1, e2, m_used, m_innov, m_isig, m_nis, m_dof)
     r = sc[36:39]
     if ist[I_FLAG] < 2:
         if nvalid > 0:
@@ -771,14 +803,7 @@ def sskf_meas(
         if g > 0.0:
             for i in range(3):
                 fs[F_EXTRA + i] += dvar
-    # epoch rule: due at the first measurement at or after the next epoch, less half the last
-    # sensor interval (jitter); written out so the common path makes no calls
-    if (
-        nvalid > 0
-        and ist[I_FLAG] == 2
-        and ist[I_T_INIT] != tm
-        and tm >= ist[I_NEXT_DUE] - (tm - ist[I_T_MEAS]) // 2
-    ):
+    if correction_due(ist, tm, nvalid):
         residual(
             fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36],
             sc[42:45],
@@ -1259,16 +1284,9 @@ def ekf_meas(
     e0 = eul[m, 0]
     e1 = eul[m, 1]
     e2 = eul[m, 2]
-    nvalid = (
-        (0 if math.isnan(e0) else 1) + (0 if math.isnan(e1) else 1) + (0 if math.isnan(e2) else 1)
-    )
+    nvalid = clear_meas_row(m, e0, e1, e2, m_used, m_innov, m_isig, m_nis, m_dof)
     for i in range(3):
-        m_innov[m, i] = np.nan
-        m_isig[m, i] = np.nan
         m_rej[m, i] = False
-    m_nis[m] = np.nan
-    m_dof[m] = 0
-    m_used[m] = False
     r = sc[36:39]
     p = fs[F_P : F_P + 36]
     if ist[I_FLAG] < 2:
@@ -1282,12 +1300,7 @@ def ekf_meas(
         g, dvar = bridge_to_measurement(fs, ist, tm, par, ipar, sc[0:9], sc[9:18])
         if g > 0.0:
             ekf_gap_cov(p, load9(sc, 0), g, dvar, par)
-    if (
-        nvalid > 0
-        and ist[I_FLAG] == 2
-        and ist[I_T_INIT] != tm
-        and tm >= ist[I_NEXT_DUE] - (tm - ist[I_T_MEAS]) // 2
-    ):
+    if correction_due(ist, tm, nvalid):
         nh = sc[100:103]
         residual(
             fs, ist, tm, e0, e1, e2, cli[m], par, r, sc[0:9], sc[9:18], sc[18:27], sc[27:36], nh
