@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -10,7 +11,46 @@ from toolkit import NS_PER_S
 from toolkit.config import FilterConfig
 from toolkit.errors import ConfigError, InputError
 from toolkit.estimators import _kernels as K
-from toolkit.estimators.types import FilterInputs
+from toolkit.estimators.types import F64, I64, FilterInputs
+
+
+@dataclass(frozen=True, slots=True)
+class KernelState:
+    """What a filter carries between calls (opaque; never mutated after return).
+
+    floats, ints: the kernel's state (layout ``_kernels.F_*`` / ``_kernels.I_*``);
+    par, ipar: the gains and noise terms computed once from ``cfg``.
+    """
+
+    cfg: FilterConfig
+    floats: F64
+    ints: I64
+    par: F64
+    ipar: I64
+
+    @property
+    def initialized(self) -> bool:
+        """True once an attitude measurement initialised the estimate."""
+        return int(self.ints[K.I_FLAG]) == 2
+
+    @property
+    def C_BI(self) -> F64:
+        """Current attitude estimate ``C_BI`` (3, 3), a copy."""
+        return self.floats[K.F_C : K.F_C + 9].reshape(3, 3).copy()
+
+    @property
+    def bias_B_rad_s(self) -> F64:
+        """Current gyro-bias estimate (3,) rad/s, a copy."""
+        return self.floats[K.F_B : K.F_B + 3].copy()
+
+
+def check_state_config(state: KernelState, cfg: FilterConfig, name: str) -> None:
+    """A state continues only the run of the config that made it."""
+    if state.cfg is not cfg and state.cfg != cfg:
+        raise ConfigError(
+            f"{name}: the state was made with another filter config; start a new state"
+        )
+
 
 #: smoothing factor of the bias-corrected rate used to bridge gyro gaps and to
 #: carry a measurement between gyro samples (about a 1 s window at 10 Hz)

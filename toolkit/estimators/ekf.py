@@ -43,29 +43,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from toolkit.config import FilterConfig
-from toolkit.errors import ConfigError
 from toolkit.estimators import _kernels as K
 from toolkit.estimators import _runner as R
 from toolkit.estimators.types import F64, I64, FilterInputs, FilterOutput
 
 
 @dataclass(frozen=True, slots=True)
-class EkfState:
-    """Everything the EKF carries between calls (opaque; never mutated after return).
-
-    floats (59,) holds the attitude, bias, smoothed rate and the 6x6 covariance
-    (``_kernels.F_P``); ints (11,) the times, flags and step counter.
-    """
-
-    cfg: FilterConfig
-    floats: F64
-    ints: I64
-    par: F64
-    ipar: I64
-
-    @property
-    def initialized(self) -> bool:
-        return int(self.ints[K.I_FLAG]) == 2
+class EkfState(R.KernelState):
+    """The EKF's state between calls: floats (59,) hold the attitude, bias, smoothed rate and the
+    6x6 covariance (``_kernels.F_P``); ints (11,) the times, flags and step counter."""
 
     @property
     def covariance(self) -> F64:
@@ -100,10 +86,8 @@ def run_ekf(
     """Run the EKF over ``inputs`` (continuing from ``state``); returns the output and the new state."""
     if state is None:
         state = initial_ekf_state(cfg)
-    elif state.cfg is not cfg and state.cfg != cfg:
-        raise ConfigError(
-            "run_ekf: the state was made with another filter config; start a new state"
-        )
+    else:
+        R.check_state_config(state, cfg, "run_ekf")
     fs = state.floats.copy()
     ist = state.ints.copy()
     gt, dth, mt, eul, cli, icli = R.prepare(inputs, ist)

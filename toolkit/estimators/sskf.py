@@ -64,41 +64,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolkit.config import FilterConfig
-from toolkit.errors import ConfigError
 from toolkit.estimators import _kernels as K
 from toolkit.estimators import _runner as R
 from toolkit.estimators.steady_state import SteadyState, steady_state
-from toolkit.estimators.types import F64, I64, FilterInputs, FilterOutput
+from toolkit.estimators.types import FilterInputs, FilterOutput
 
 
 @dataclass(frozen=True, slots=True)
-class SskfState:
-    """Everything the SSKF carries between calls (treat as opaque; never mutated after return).
-
-    floats (59,), ints (11,): layout ``_kernels.F_*`` / ``_kernels.I_*``; par, ipar: the
-    gains and noise terms computed once from ``cfg``.
-    """
-
-    cfg: FilterConfig
-    floats: F64
-    ints: I64
-    par: F64
-    ipar: I64
-
-    @property
-    def initialized(self) -> bool:
-        """True once an attitude measurement initialised the estimate."""
-        return int(self.ints[K.I_FLAG]) == 2
-
-    @property
-    def C_BI(self) -> F64:
-        """Current attitude estimate ``C_BI`` (3, 3), a copy."""
-        return self.floats[K.F_C : K.F_C + 9].reshape(3, 3).copy()
-
-    @property
-    def bias_B_rad_s(self) -> F64:
-        """Current gyro-bias estimate (3,) rad/s, a copy."""
-        return self.floats[K.F_B : K.F_B + 3].copy()
+class SskfState(R.KernelState):
+    """The SSKF's state between calls (floats (59,), ints (11,); see ``_runner.KernelState``)."""
 
 
 def sskf_params(cfg: FilterConfig) -> tuple[np.ndarray, np.ndarray, SteadyState]:
@@ -139,10 +113,8 @@ def run_sskf(
     """
     if state is None:
         state = initial_sskf_state(cfg)
-    elif state.cfg is not cfg and state.cfg != cfg:
-        raise ConfigError(
-            "run_sskf: the state was made with another filter config; start a new state"
-        )
+    else:
+        R.check_state_config(state, cfg, "run_sskf")
     fs = state.floats.copy()
     ist = state.ints.copy()
     gt, dth, mt, eul, cli, icli = R.prepare(inputs, ist)
