@@ -357,7 +357,18 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     raise ConfigError(f"{where}: unsupported type {tp}")  # pragma: no cover
 
 
-def _build_section(cls: type, raw: dict[str, Any], sec: str, where: str) -> Any:
+def build_table(
+    cls: type, raw: Any, sec: str, where: str, *, example: str = "the paper scenario"
+) -> Any:
+    """One TOML table as the frozen dataclass ``cls``, validated key by key.
+
+    Unknown keys, missing keys, wrong types and values outside a field's
+    ``check``/``choices`` metadata fail with one line naming ``where`` and
+    ``[sec].key``; ``example`` names the file a user should compare with.
+    Shared by scenarios and the importer's mapping files.
+    """
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where}: [{sec}] must be a table")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(raw) - set(fields))
@@ -370,7 +381,7 @@ def _build_section(cls: type, raw: dict[str, Any], sec: str, where: str) -> Any:
         key = f"{where}: [{sec}].{name}"
         if name not in raw:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ConfigError(f"{key} is missing; add it (see the paper scenario)")
+                raise ConfigError(f"{key} is missing; add it (see {example})")
             continue
         v = _coerce(raw[name], hints[name], key)
         check = f.metadata.get("check")
@@ -459,7 +470,7 @@ def _build(raw: dict[str, Any], where: str) -> Scenario:
             raise ConfigError(f"{where}: table [{sec}] is missing")
         if not isinstance(raw[sec], dict):
             raise ConfigError(f"{where}: [{sec}] must be a table")
-        kw[sec] = _build_section(cls, raw[sec], sec, where)
+        kw[sec] = build_table(cls, raw[sec], sec, where)
     s = Scenario(**kw, source_toml="")
     _check_scenario(s, where)
     return dataclasses.replace(s, source_toml=dumps_toml(to_dict(s)))

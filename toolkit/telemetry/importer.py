@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
-import typing
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -72,7 +71,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from toolkit import DEG, NS_PER_S, __version__
-from toolkit.config import FilterConfig, _coerce  # _coerce: the scenario loader's type checks
+from toolkit.config import FilterConfig, build_table
 from toolkit.errors import EXIT_DAMAGED, EXIT_OK, ConfigError, InputError
 from toolkit.rotations import (
     dcm_to_euler321,
@@ -203,33 +202,7 @@ class ImportMapping:
 
 
 def _section(cls: type, raw: Any, sec: str, where: str) -> Any:
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{where}: [{sec}] must be a table")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(raw) - set(fields))
-    if unknown:
-        raise ConfigError(
-            f"{where}: unknown key [{sec}].{unknown[0]}; known keys: {', '.join(fields)}"
-        )
-    kw: dict[str, Any] = {}
-    for name, f in fields.items():
-        key = f"{where}: [{sec}].{name}"
-        if name not in raw:
-            if f.default is dataclasses.MISSING:
-                raise ConfigError(f"{key} is missing; add it (see mappings/broad.toml)")
-            continue
-        v = _coerce(raw[name], hints[name], key)
-        check = f.metadata.get("check")
-        if check == "positive" and not v > 0:
-            raise ConfigError(f"{key} must be > 0, got {raw[name]!r}")
-        if check == "nonneg" and not v >= 0:
-            raise ConfigError(f"{key} must be >= 0, got {raw[name]!r}")
-        choices = f.metadata.get("choices")
-        if choices and v not in choices:
-            raise ConfigError(f"{key} must be one of {', '.join(choices)}, got {raw[name]!r}")
-        kw[name] = v
-    return cls(**kw)
+    return build_table(cls, raw, sec, where, example="mappings/broad.toml")
 
 
 BUILTIN_MAPPINGS: tuple[str, ...] = tuple(
