@@ -184,7 +184,7 @@ def _eclipse_mask(
 
 def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayResult:
     """Replay ``path`` through the requested filters; write the .rrd/Parquet/JSON asked for."""
-    from toolkit.analysis import consistency, metrics
+    from toolkit.analysis import metrics
     from toolkit.telemetry.reader import read_recording, require_channels
 
     opts = opts or ReplayOptions()
@@ -238,14 +238,8 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
         )
         summary_filters[n]["label"] = FILTER_LABELS[n]
         if e.err_att_rad is not None:
-            summary_filters[n]["transient_s"] = {
-                ax: _maybe(
-                    consistency.transient_time(
-                        e.t_ns * 1e-9 - t0_s, e.err_att_rad[:, i], e.sigma_att_rad[:, i]
-                    )
-                )
-                for i, ax in enumerate(AXES)
-            }
+            tr = metrics.transient_times(e.t_ns * 1e-9 - t0_s, e.err_att_rad, e.sigma_att_rad)
+            summary_filters[n]["transient_s"] = {ax: _maybe(v) for ax, v in tr.items()}
             summary_filters[n]["rms_bias_error_deg_s"] = {
                 ax: float(np.sqrt(np.mean(e.err_bias_rad_s[in_win, i] ** 2)) / DEG)
                 for i, ax in enumerate(AXES)
