@@ -474,13 +474,10 @@ def build_products(result: ReplayResult, data: Any) -> ReplayProducts:
         o = result.outputs[n]
         analytic_post = analytic_prior = None
         if n == "sskf":
-            from toolkit.estimators.steady_state import steady_state
-
-            ss = steady_state(
-                cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, np.asarray(cfg.sigma_n), cfg.t_update_s
-            )
-            analytic_post = np.sqrt(ss.p_theta_post)
-            analytic_prior = np.sqrt(ss.p_theta_prior)
+            # the closed form computed once, for the summary
+            f_sum = result.summary["filters"][n]
+            analytic_post = np.array([f_sum["analytic_sigma_post_deg"][a] for a in AXES]) * DEG
+            analytic_prior = np.array([f_sum["analytic_sigma_prior_deg"][a] for a in AXES]) * DEG
         dofs = sorted({int(d) for d in np.unique(o.nis_dof) if d > 0})
         fps.append(
             FilterProducts(
