@@ -1,7 +1,9 @@
 """The toolkit's own errors and the exit codes of DESIGN.md.
 
 0 done; 1 a bug; 2 the input or the flags are unusable; 3 the input was
-damaged, the recoverable part was processed and the output written.
+damaged, the recoverable part was processed and the output written; 4 the
+filters could not follow the data (innovations grossly inconsistent: frames,
+units or time are likely wrong), said on stderr and in the summary.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ EXIT_OK = 0
 EXIT_BUG = 1
 EXIT_USAGE = 2
 EXIT_DAMAGED = 3
+EXIT_INCONSISTENT = 4
 
 
 class ToolkitError(Exception):
