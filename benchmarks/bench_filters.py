@@ -20,7 +20,8 @@ import numpy as np
 from toolkit import DEG
 from toolkit.config import FilterConfig
 from toolkit.estimators.ekf import run_ekf
-from toolkit.estimators.sskf import run_sskf, sskf_params
+from toolkit.estimators.sskf import run_sskf
+from toolkit.estimators.steady_state import steady_state
 from toolkit.estimators.types import FilterInputs
 from toolkit.rotations import dcm_to_quat, euler321_to_dcm, incremental_dcm, r2, skew
 
@@ -67,7 +68,9 @@ def _residual(c_hat: np.ndarray, eul: np.ndarray, c_li: np.ndarray) -> np.ndarra
 
 def numpy_sskf(inp: FilterInputs, cfg: FilterConfig) -> None:
     """The SSKF step by step with numpy 3x3 operations (eqs. 6-28), outputs as the kernel writes them."""
-    _, _, ss = sskf_params(cfg)
+    ss = steady_state(
+        cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, np.asarray(cfg.sigma_n), cfg.t_update_s
+    )
     tg, n = cfg.t_gyro_s, len(inp.gyro_t_ns)
     c = euler321_to_dcm(inp.meas_euler_BL_rad[0]) @ inp.meas_C_LI[0]
     b = np.zeros(3)

@@ -197,26 +197,52 @@ def slice_inputs(inp: FilterInputs, t_lo_ns: int, t_hi_ns: int) -> FilterInputs:
     )
 
 
+#: modules whose compiled functions make up the filters (the engine, its hooks, the geometry)
+KERNEL_MODULES = (
+    "toolkit.rotations",
+    "toolkit.estimators.state",
+    "toolkit.estimators.measurements",
+    "toolkit.estimators.engine",
+    "toolkit.estimators.sskf",
+    "toolkit.estimators.ekf",
+)
+
+
 @contextlib.contextmanager
 def pure_python_kernels():
-    """Swap every compiled kernel of ``toolkit.estimators._kernels`` for its ``.py_func``.
+    """Swap every compiled function of the filter engine for its ``.py_func``.
 
     ``py_func`` looks its helpers up in the module's globals at call time, so with all
-    of them swapped the whole fold runs as plain Python: the reference the compiled
-    code is compared with.
+    of them swapped (and the hook tuples rebuilt from py_funcs) the whole fold runs as
+    plain Python: the reference the compiled code is compared with. ``borrow`` becomes
+    the identity: in Python the hooks index the state's arrays themselves.
     """
+    import importlib
+
     from numba.core.registry import CPUDispatcher
 
-    from toolkit.estimators import _kernels
+    from toolkit.estimators.state import Hooks
 
-    saved = {k: v for k, v in vars(_kernels).items() if isinstance(v, CPUDispatcher)}
+    saved: list[tuple[object, str, object]] = []
     try:
-        for k, v in saved.items():
-            setattr(_kernels, k, v.py_func)
+        for name in KERNEL_MODULES:
+            mod = importlib.import_module(name)
+            for k, v in list(vars(mod).items()):
+                if isinstance(v, CPUDispatcher):
+                    saved.append((mod, k, v))
+                    setattr(mod, k, v.py_func)
+                elif isinstance(v, Hooks):
+                    saved.append((mod, k, v))
+                    setattr(mod, k, Hooks(*(getattr(h, "py_func", h) for h in v)))
+        state = importlib.import_module("toolkit.estimators.state")
+        engine = importlib.import_module("toolkit.estimators.engine")
+        for mod in (state, engine):
+            saved.append((mod, "borrow", mod.borrow))
+            mod.borrow = lambda st: st
         yield
     finally:
-        for k, v in saved.items():
-            setattr(_kernels, k, v)
+        for mod, k, v in reversed(saved):
+            setattr(mod, k, v)
 
 
 OUTPUT_FIELDS = (

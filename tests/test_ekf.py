@@ -15,9 +15,9 @@ from synthetic import (
     split_run,
 )
 
-from toolkit.estimators import _kernels as K
+from toolkit.estimators import ekf
 from toolkit.estimators.ekf import run_ekf
-from toolkit.estimators.sskf import run_sskf, sskf_params
+from toolkit.estimators.sskf import run_sskf, sskf_params_and_steady_state
 from toolkit.estimators.types import FilterInputs
 
 NOISE_FREE = dict(sigma_v=0.0, sigma_u=0.0, sigma_e=0.0, sigma_n=(0.0, 0.0, 0.0))
@@ -42,7 +42,7 @@ def test_long_run_converges_to_the_closed_form_steady_state() -> None:
     """From the scenario's initial sigmas (0.1 deg, 1e-4 deg/s) the Riccati recursion of the EKF,
     after 40,000 s, lands on the closed forms: P(+), P(-), and the SSKF's gains, within 1 %."""
     cfg = paper_config(initial_sigma_bias_rad_s=1e-4 * DEG)
-    _, _, ss = sskf_params(cfg)
+    _, ss = sskf_params_and_steady_state(cfg)
     out, st = run_ekf(_single_axis_inputs(40_000.0), cfg)
     last = np.flatnonzero(out.meas_used)[-1]
     assert last == len(out.meas_used) - 1  # the run ends on a correction: st holds P(+)
@@ -150,8 +150,8 @@ def test_blockwise_equals_whole_run_bitwise() -> None:
         parts, s_parts = split_run(run_ekf, inp, cfg, edges)
         for f in OUTPUT_FIELDS:
             np.testing.assert_array_equal(parts[f], getattr(whole, f), err_msg=f)
-        np.testing.assert_array_equal(s_parts.floats, s_whole.floats)
-        np.testing.assert_array_equal(s_parts.ints, s_whole.ints)
+        for a, b in zip(s_parts.k, s_whole.k, strict=True):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_compiled_kernel_agrees_with_py_func() -> None:
@@ -170,7 +170,7 @@ def test_compiled_kernel_agrees_with_py_func() -> None:
     fast, _ = run_ekf(inp, cfg)
     assert fast.rejected.any()
     with pure_python_kernels():
-        assert not hasattr(K.ekf_kernel, "py_func")
+        assert not hasattr(ekf.ekf_kernel, "py_func")
         slow, _ = run_ekf(inp, cfg)
     for f in OUTPUT_FIELDS:
         a, b = getattr(fast, f), getattr(slow, f)
@@ -220,7 +220,7 @@ def test_one_day_gyro_only_keeps_the_dcm_orthonormal_and_covariance_positive() -
     cfg = paper_config()
     for run in (run_sskf, run_ekf):
         out, st = run(inp, cfg)
-        c = st.floats[K.F_C : K.F_C + 9].reshape(3, 3)
+        c = st.C_BI
         # between re-orthonormalisations (every 64 steps) it grows by ~1e-8 per step
         assert np.abs(c @ c.T - np.eye(3)).max() < 1e-5, run.__name__
         assert np.abs(np.linalg.norm(out.q_BI, axis=1) - 1.0).max() < 1e-14

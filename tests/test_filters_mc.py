@@ -14,7 +14,7 @@ from scipy.stats import chi2
 from synthetic import DEG, attitude_errors, make_data, paper_config
 
 from toolkit.estimators.ekf import run_ekf
-from toolkit.estimators.sskf import run_sskf, sskf_params
+from toolkit.estimators.sskf import run_sskf, sskf_params_and_steady_state
 from toolkit.estimators.steady_state import dropout_variance
 
 SEED = 20260101
@@ -151,7 +151,7 @@ def test_yaw_dropout_bounded_by_growing_sigma_and_recovers(dropout, name: str) -
     # the SSKF's per-axis formula ignores the roll/yaw coupling through the orbit rate, so it
     # is conservative in a long gap; the EKF's 6x6 covariance carries it
     assert (0.6 if name == "sskf" else 0.8) < rms_ratio < 1.15, rms_ratio
-    _, _, ss = sskf_params(cfg)
+    _, ss = sskf_params_and_steady_state(cfg)
     end = np.flatnonzero(t < GAP[1])[-1]
     assert np.all(sig[:, end] > 2.0 * np.sqrt(ss.p_theta_post[2]))
     if name == "sskf":

@@ -7,8 +7,7 @@ import pytest
 from scipy import signal
 
 from toolkit.errors import ConfigError
-from toolkit.estimators._kernels import lowpass_kernel
-from toolkit.estimators.lpf import lowpass, tustin_coefficients
+from toolkit.estimators.lpf import lowpass, lowpass_kernel, tustin_coefficients
 
 
 @pytest.mark.parametrize(("t_s", "fc"), [(0.1, 1.0), (0.01, 0.5), (0.1, 4.0)])

@@ -103,3 +103,58 @@ def test_lvlh_circular_orbit() -> None:
     assert np.allclose(c @ v / np.linalg.norm(v), [1, 0, 0])  # velocity along +x_L
     assert np.allclose(c @ np.array([0, 0, 1.0]), [0, -1, 0])  # orbit normal is -y_L
     assert np.allclose(c @ c.T, np.eye(3))
+
+
+def test_compiled_kernels_match_the_vectorized_api_and_scipy() -> None:
+    """The compiled dcm9 kernels (simulator, estimators) against the numpy API and scipy."""
+    R = rot
+    rng = np.random.default_rng(3)
+    rots = Rotation.random(200, random_state=rng)
+    # 180 deg turns about each axis and their neighbours exercise every Shepperd branch
+    extra = Rotation.from_rotvec(np.vstack([np.eye(3) * np.pi, np.eye(3) * (np.pi - 1e-3)]))
+    for r in list(rots) + list(extra):
+        c = r.as_matrix().T  # passive C_BI of the active rotation (toolkit contract)
+        c9 = tuple(c.ravel())
+        q = np.array(R.dcm9_to_quat(c9))
+        np.testing.assert_allclose(q, R.dcm_to_quat(c), atol=1e-14)
+        qs = r.as_quat()  # scipy: the same quaternion up to sign
+        np.testing.assert_allclose(q, qs * np.sign(qs[3] if qs[3] != 0 else 1.0), atol=1e-14)
+        np.testing.assert_allclose(np.array(R.quat_to_dcm9(*q)).reshape(3, 3), c, atol=1e-14)
+        eul = R.dcm_to_euler321(c)
+        np.testing.assert_allclose(np.array(R.dcm9_to_euler321(c9)), eul, atol=1e-13)
+        np.testing.assert_allclose(
+            np.array(R.euler321_to_dcm9(*eul)).reshape(3, 3), R.euler321_to_dcm(eul), atol=1e-14
+        )
+        m = rng.normal(size=(3, 3))
+        m9 = tuple(m.ravel())
+        np.testing.assert_allclose(np.array(R.mul9(c9, m9)).reshape(3, 3), c @ m, atol=1e-14)
+        np.testing.assert_allclose(np.array(R.mul9_nt(c9, m9)).reshape(3, 3), c @ m.T, atol=1e-14)
+        np.testing.assert_allclose(np.array(R.mul9_tn(c9, m9)).reshape(3, 3), c.T @ m, atol=1e-14)
+    for t in rng.normal(scale=1e-2, size=(50, 3)):
+        np.testing.assert_allclose(
+            np.array(R.incremental_dcm9(*t)).reshape(3, 3), R.incremental_dcm(t), atol=1e-16
+        )
+        np.testing.assert_allclose(
+            np.array(R.small_rotation9(*t, tuple(np.eye(3).ravel()))).reshape(3, 3),
+            np.eye(3) - R.skew(t),
+            atol=1e-17,
+        )
+    for t in np.vstack([rng.normal(scale=1.0, size=(20, 3)), [[1e-7, 0, 0], [0, 0, 0]]]):
+        np.testing.assert_allclose(
+            np.array(R.rotvec_to_dcm9(*t)).reshape(3, 3), R.rotation_vector_to_dcm(t), atol=1e-15
+        )
+        # scipy's active rotation of the vector t, transposed: the passive exp(-[t x])
+        np.testing.assert_allclose(
+            np.array(R.rotvec_to_dcm9(*t)).reshape(3, 3),
+            Rotation.from_rotvec(t).as_matrix().T,
+            atol=1e-15,
+        )
+    # one cheap re-orthonormalisation step squares a small orthogonality error
+    c = rots[0].as_matrix() + rng.normal(scale=1e-6, size=(3, 3))
+    cc = np.array(R.orthonormalize9(tuple(c.ravel()))).reshape(3, 3)
+    assert np.abs(cc @ cc.T - np.eye(3)).max() < 1e-11  # from ~1e-6
+    np.testing.assert_allclose(cc, R.orthonormalize(c), atol=1e-11)
+    # the residual of eq. 22: E = I - [r x] for a small rotation r
+    r = np.array([1e-4, -2e-4, 3e-4])
+    e9 = R.rotvec_to_dcm9(*r)
+    np.testing.assert_allclose(np.array(R.residual9(e9)), r, rtol=1e-7)

@@ -6,7 +6,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 from synthetic import (
     DEG,
     OUTPUT_FIELDS,
@@ -19,44 +18,13 @@ from synthetic import (
 
 from toolkit import rotations
 from toolkit.errors import ConfigError, InputError
-from toolkit.estimators import _kernels as K
-from toolkit.estimators.sskf import run_sskf, sskf_params
+from toolkit.estimators import sskf
+from toolkit.estimators.runner import common_params
+from toolkit.estimators.sskf import run_sskf, sskf_params_and_steady_state
 from toolkit.estimators.steady_state import dropout_variance
 from toolkit.estimators.types import FilterInputs
 
 NOISE_FREE = dict(sigma_v=0.0, sigma_u=0.0, sigma_e=0.0, sigma_n=(0.0, 0.0, 0.0))
-
-
-def test_kernel_helpers_match_rotations() -> None:
-    rng = np.random.default_rng(3)
-    out = np.empty(9)
-    q = np.empty((1, 4))
-    rots = Rotation.random(200, random_state=rng)
-    # 180 deg turns about each axis and their neighbours exercise every Shepperd branch
-    extra = Rotation.from_rotvec(np.vstack([np.eye(3) * np.pi, np.eye(3) * (np.pi - 1e-3)]))
-    for r in list(rots) + list(extra):
-        c = r.as_matrix().T  # passive C_BI of the active rotation (toolkit contract)
-        K.dcm_to_quat(c.ravel().copy(), 0, q, 0)
-        np.testing.assert_allclose(q[0], rotations.dcm_to_quat(c), atol=1e-14)
-        eul = rotations.dcm_to_euler321(c)
-        np.testing.assert_allclose(np.array(K.dcm_to_euler321(c.ravel().copy())), eul, atol=1e-13)
-        K.euler321_to_dcm(eul[0], eul[1], eul[2], out)
-        np.testing.assert_allclose(out.reshape(3, 3), rotations.euler321_to_dcm(eul), atol=1e-14)
-    for t in rng.normal(scale=1e-2, size=(50, 3)):
-        K.inc_dcm(t[0], t[1], t[2], out)
-        np.testing.assert_allclose(out.reshape(3, 3), rotations.incremental_dcm(t), atol=1e-16)
-    for t in np.vstack([rng.normal(scale=1.0, size=(20, 3)), [[1e-7, 0, 0], [0, 0, 0]]]):
-        K.rotvec_dcm(t[0], t[1], t[2], out)
-        np.testing.assert_allclose(
-            out.reshape(3, 3), rotations.rotation_vector_to_dcm(t), atol=1e-15
-        )
-    # one cheap re-orthonormalisation step squares a small orthogonality error
-    c = rots[0].as_matrix() + rng.normal(scale=1e-6, size=(3, 3))
-    flat = c.ravel().copy()
-    K.orthonormalize_inplace(flat, np.empty(18))
-    cc = flat.reshape(3, 3)
-    assert np.abs(cc @ cc.T - np.eye(3)).max() < 1e-11  # from ~1e-6
-    np.testing.assert_allclose(cc, rotations.orthonormalize(c), atol=1e-11)
 
 
 def test_noise_free_data_is_tracked_exactly() -> None:
@@ -91,7 +59,7 @@ def test_reported_sigma_is_the_saw_tooth_of_the_closed_form() -> None:
     cfg = paper_config()
     d = make_data(np.random.default_rng(4), duration_s=300.0, cfg=cfg)
     out, _ = run_sskf(d.inputs, cfg)
-    _, _, ss = sskf_params(cfg)
+    _, ss = sskf_params_and_steady_state(cfg)
     used = np.flatnonzero(out.meas_used)
     t_init = d.inputs.meas_t_ns[0]
     np.testing.assert_array_equal(
@@ -132,7 +100,7 @@ def test_readout_part_of_the_correction_is_taken_back_by_the_next_gyro_step() ->
     of it (plus the bias step's T S_u/(zeta T) r) is carried to the next gyro sample."""
     sn = 0.05 * DEG
     cfg = paper_config(sigma_e=sn, sigma_n=(sn, sn, sn))  # S_e = 1: the parts differ by ~40 %
-    par, _, ss = sskf_params(cfg)
+    fp, ss = sskf_params_and_steady_state(cfg)
     x = 1e-6  # roll residual (rad): second-order terms ~ x^2, far below the tolerance
     n = 50
     eul = np.zeros((2, 3))
@@ -159,7 +127,7 @@ def test_readout_part_of_the_correction_is_taken_back_by_the_next_gyro_step() ->
     np.testing.assert_allclose(
         np.diff(roll[k + 1 :]), cfg.t_gyro_s * ss.gain_bias[0] * x, rtol=1e-5
     )
-    assert par[K.P_GR] == ss.gain_readout[0]
+    assert fp.gain_readout[0] == ss.gain_readout[0]
 
 
 def test_update_epochs_with_jittered_sensor_times() -> None:
@@ -180,7 +148,7 @@ def test_missing_yaw_is_not_corrected_and_its_sigma_grows_by_the_dropout_formula
     cfg = paper_config()
     d = make_data(np.random.default_rng(7), duration_s=400.0, cfg=cfg, yaw_gap_s=(100.0, 1e9))
     out, _ = run_sskf(d.inputs, cfg)
-    _, _, ss = sskf_params(cfg)
+    _, ss = sskf_params_and_steady_state(cfg)
     t_m = d.inputs.meas_t_ns * 1e-9
     late = out.meas_used & (t_m > 100.0)
     assert np.isnan(out.innovation_rad[late, 2]).all()
@@ -244,13 +212,15 @@ def test_gyro_gap_is_bridged_and_widens_sigma() -> None:
     tt = out.t_ns * 1e-9
     k = np.flatnonzero(tt > 106.0)[0]
     assert np.abs(err[k]).max() < 1e-9
-    par, _, ss = sskf_params(cfg)
+    fp, ss = sskf_params_and_steady_state(cfg)
     gap = tt[k] - tt[k - 1] - cfg.t_gyro_s
     t_used = inp.meas_t_ns[out.meas_used] * 1e-9
     t_corr = t_used[t_used < tt[k]].max()  # the last correction (made before the gap)
     assert t_corr <= tt[k - 1]
     p = dropout_variance(ss, cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, tt[k] - t_corr)
-    np.testing.assert_allclose(out.sigma_att_rad[k] ** 2, p + par[K.P_BRIDGE] * gap**2, rtol=1e-12)
+    np.testing.assert_allclose(
+        out.sigma_att_rad[k] ** 2, p + common_params(cfg).bridge_var * gap**2, rtol=1e-12
+    )
     assert np.all(out.sigma_att_rad[k] > out.sigma_att_rad[k - 1])
 
 
@@ -285,8 +255,8 @@ def test_blockwise_equals_whole_run_bitwise(cuts: str) -> None:
     parts, s_parts = split_run(run_sskf, inp, cfg, edges)
     for f in OUTPUT_FIELDS:
         np.testing.assert_array_equal(parts[f], getattr(whole, f), err_msg=f)
-    np.testing.assert_array_equal(s_parts.floats, s_whole.floats)
-    np.testing.assert_array_equal(s_parts.ints, s_whole.ints)
+    for a, b in zip(s_parts.k, s_whole.k, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_compiled_kernel_agrees_with_py_func() -> None:
@@ -299,9 +269,10 @@ def test_compiled_kernel_agrees_with_py_func() -> None:
     )
     fast, _ = run_sskf(inp, cfg)
     with pure_python_kernels():
-        assert not hasattr(K.sskf_kernel, "py_func") and not hasattr(K.inc_dcm, "py_func")
+        assert not hasattr(sskf.sskf_kernel, "py_func")
+        assert not hasattr(rotations.incremental_dcm9, "py_func")
         slow, _ = run_sskf(inp, cfg)
-    assert hasattr(K.sskf_kernel, "py_func")
+    assert hasattr(sskf.sskf_kernel, "py_func")
     for f in OUTPUT_FIELDS:
         a, b = getattr(fast, f), getattr(slow, f)
         if a.dtype.kind == "f":

@@ -49,9 +49,27 @@ DEG: float = math.pi / 180.0
 ARCSEC: float = DEG / 3600.0
 #: one micro-radian
 MICRORAD: float = 1e-6
+#: one milli-radian
+MILLIRAD: float = 1e-3
+#: one part per million
+PPM: float = 1e-6
 #: one hour in seconds
 HOUR: float = 3600.0
 #: nanoseconds per second
 NS_PER_S: int = 1_000_000_000
 
-__all__ = ["ARCSEC", "DEG", "HOUR", "MICRORAD", "NS_PER_S", "__version__"]
+#: the attitude axes, in the order of every per-axis array: roll, pitch, yaw of B
+#: relative to L (for gyro quantities the same positions are the body x, y, z axes)
+AXES: tuple[str, str, str] = ("roll", "pitch", "yaw")
+
+__all__ = [
+    "ARCSEC",
+    "AXES",
+    "DEG",
+    "HOUR",
+    "MICRORAD",
+    "MILLIRAD",
+    "NS_PER_S",
+    "PPM",
+    "__version__",
+]

@@ -206,47 +206,127 @@ class Scenario:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FilterConfig:
-    """The estimators' noise model and timing, SI units, per-axis arrays for the sensors."""
+    """The estimators' noise model and timing, SI units, per-axis tuples for the sensors.
+
+    The one place where filter settings are checked: every timing and noise value on
+    construction, and the T_up grid rule (:meth:`on_sensor_grid`: T_up a whole multiple
+    of the attitude-sensor period, because the constant gains assume a correction every
+    T_up). A violation raises :class:`~toolkit.errors.ConfigError` naming the key.
+    """
 
     t_gyro_s: float
     t_update_s: float
     sigma_v: float  # angle random walk (rad/s^0.5)
     sigma_u: float  # rate random walk (rad/s^1.5)
     sigma_e: float  # readout noise on the accumulated angle (rad)
-    sigma_n: tuple[float, float, float]  # attitude sensor noise roll, pitch, yaw (rad)
+    sigma_n: tuple[float, float, float]  # attitude sensor noise per body axis (rad)
     initial_sigma_attitude_rad: float
     initial_sigma_bias_rad_s: float
     nis_gate: float
     lpf_cutoff_hz: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("t_gyro_s", "t_update_s"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"filter config: {name} must be > 0, got {getattr(self, name)}")
+        def bad(name: str, what: str) -> ConfigError:
+            return ConfigError(f"filter settings: {name} {what}, got {getattr(self, name)!r}")
+
+        positive = (
+            "t_gyro_s",
+            "t_update_s",
+            "initial_sigma_attitude_rad",
+            "initial_sigma_bias_rad_s",
+            "nis_gate",
+            "lpf_cutoff_hz",
+        )
+        for name in positive:
+            v = getattr(self, name)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not (math.isfinite(v) and v > 0)
+            ):
+                raise bad(name, "must be a finite number > 0")
+        for name in (
+            "sigma_v",
+            "sigma_u",
+            "sigma_e",
+        ):
+            v = getattr(self, name)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not (math.isfinite(v) and v >= 0)
+            ):
+                raise bad(name, "must be a finite number >= 0")
+        sn = self.sigma_n
+        if len(sn) != 3 or not all(
+            isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in sn
+        ):
+            raise bad("sigma_n", "must be three finite values > 0 (rad, roll/pitch/yaw)")
         if self.t_update_s < self.t_gyro_s * (1 - 1e-9):
             raise ConfigError(
-                f"filter config: t_update_s ({self.t_update_s}) is shorter than the gyro period "
-                f"({self.t_gyro_s}); use t_update_s >= t_gyro_s"
+                f"filter settings: t_update_s ({self.t_update_s:g} s) is shorter than the gyro "
+                f"period ({self.t_gyro_s:g} s); use t_update_s >= t_gyro_s"
             )
+
+    def on_sensor_grid(self, t_sensor_s: float) -> FilterConfig:
+        """``self``, checked against the attitude-sensor period: T_up must be a whole multiple
+        of it, because the constant gains assume a correction every T_up."""
+        ts = t_sensor_s
+        if not (math.isfinite(ts) and ts > 0):
+            raise ConfigError(
+                f"filter settings: the attitude-sensor period must be > 0, got {ts!r}"
+            )
+        k = self.t_update_s / ts
+        if abs(k - round(k)) > 1e-6 or round(k) < 1:
+            lo, hi = max(1, math.floor(k)) * ts, max(1, math.ceil(k)) * ts
+            raise ConfigError(
+                f"filter settings: t_update_s = {self.t_update_s:g} s must be a whole "
+                f"multiple of the attitude-sensor period {ts:g} s (e.g. {lo:g} or {hi:g})"
+            )
+        return self
+
+    @classmethod
+    def from_units(
+        cls,
+        *,
+        t_gyro_s: float,
+        t_update_s: float,
+        arw_rad_per_sqrt_s: float,
+        rrw_rad_per_s_sqrt_s: float,
+        readout_rad: float,
+        sigma_roll_deg: float,
+        sigma_pitch_deg: float,
+        sigma_yaw_deg: float,
+        initial_sigma_attitude_deg: float,
+        initial_sigma_bias_deg_s: float,
+        nis_gate: float,
+        lpf_cutoff_hz: float = 1.0,
+    ) -> FilterConfig:
+        """From the unit-suffixed keys of a scenario's ``[estimator]`` or a mapping's
+        ``[filter]`` table (the one conversion from file units to SI)."""
+        return cls(
+            t_gyro_s=t_gyro_s,
+            t_update_s=t_update_s,
+            sigma_v=arw_rad_per_sqrt_s,
+            sigma_u=rrw_rad_per_s_sqrt_s,
+            sigma_e=readout_rad,
+            sigma_n=(sigma_roll_deg * DEG, sigma_pitch_deg * DEG, sigma_yaw_deg * DEG),
+            initial_sigma_attitude_rad=initial_sigma_attitude_deg * DEG,
+            initial_sigma_bias_rad_s=initial_sigma_bias_deg_s * DEG,
+            nis_gate=nis_gate,
+            lpf_cutoff_hz=lpf_cutoff_hz,
+        )
 
 
 def filter_config(s: Scenario, **overrides: Any) -> FilterConfig:
-    """Filter settings from a scenario's ``[estimator]`` table (SI), with keyword overrides."""
+    """Filter settings from a scenario's ``[estimator]`` table (SI), with keyword overrides
+    of :class:`FilterConfig` fields."""
     e = s.estimator
-    kw: dict[str, Any] = dict(
-        t_gyro_s=1.0 / s.rates.gyro_hz,
-        t_update_s=e.t_update_s,
-        sigma_v=e.arw_rad_per_sqrt_s,
-        sigma_u=e.rrw_rad_per_s_sqrt_s,
-        sigma_e=e.readout_rad,
-        sigma_n=(e.sigma_roll_deg * DEG, e.sigma_pitch_deg * DEG, e.sigma_yaw_deg * DEG),
-        initial_sigma_attitude_rad=e.initial_sigma_attitude_deg * DEG,
-        initial_sigma_bias_rad_s=e.initial_sigma_bias_deg_s * DEG,
-        nis_gate=e.nis_gate,
-        lpf_cutoff_hz=s.control.lpf_cutoff_hz,
-    )
-    kw.update(overrides)
-    return FilterConfig(**kw)
+    table = {f.name: getattr(e, f.name) for f in dataclasses.fields(e) if f.name != "onboard"}
+    cfg = FilterConfig.from_units(
+        t_gyro_s=1.0 / s.rates.gyro_hz, lpf_cutoff_hz=s.control.lpf_cutoff_hz, **table
+    ).on_sensor_grid(1.0 / s.rates.attitude_sensor_hz)
+    return dataclasses.replace(cfg, **overrides) if overrides else cfg
 
 
 # --- loading ---------------------------------------------------------------------------------
@@ -426,12 +506,10 @@ def _check_scenario(s: Scenario, where: str) -> None:
     for name, ratio in ratios.items():
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ConfigError(f"{where}: [rates] {name} must be a whole number >= 1, got {ratio:g}")
-    k = s.estimator.t_update_s * r.attitude_sensor_hz
-    if abs(k - round(k)) > 1e-9 or round(k) < 1:
-        raise ConfigError(
-            f"{where}: [estimator].t_update_s must be a whole multiple of the attitude-sensor "
-            f"period 1/attitude_sensor_hz, got {s.estimator.t_update_s}"
-        )
+    try:
+        filter_config(s)  # every filter setting, the T_up grid rule included, checked once
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: [estimator] {exc}") from None
     if s.sun.model == "ephemeris":
         from datetime import datetime
 

@@ -1,15 +1,25 @@
-"""Rotation utilities under the conventions of :mod:`toolkit`.
+"""Rotations under the conventions of :mod:`toolkit`: the one home of the geometry.
 
-All functions broadcast over leading dimensions: a vector argument has shape
-``(..., 3)``, a DCM ``(..., 3, 3)``, a quaternion ``(..., 4)`` scalar-last
-``[x, y, z, w]``. DCMs are passive (``v_B = C_BI @ v_I``); ``q_BI`` is the
-quaternion of ``C_BI``.
+Two forms of the same definitions live here:
+
+* vectorized functions for Python callers, broadcasting over leading dimensions: a
+  vector has shape ``(..., 3)``, a DCM ``(..., 3, 3)``, a quaternion ``(..., 4)``
+  scalar-last ``[x, y, z, w]``;
+* compiled scalar kernels (``*9`` names, a 3x3 matrix as a row-major 9-tuple) for the
+  simulator's and the estimators' loops, at the end of the file.
+
+DCMs are passive (``v_B = C_BI @ v_I``); ``q_BI`` is the quaternion of ``C_BI``.
+Equation numbers refer to ``docs/model.md``.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from toolkit._jit import njit
 
 Array = NDArray[np.float64]
 
@@ -222,3 +232,274 @@ def lvlh_dcm(r_I: ArrayLike, v_I: ArrayLike) -> Array:
     x = np.cross(y, z)
     # rows of C_LI are the L axes in I components
     return np.stack([x, y, z], axis=-2)
+
+
+# --- compiled scalar kernels -------------------------------------------------------------------
+#
+# The simulator's and the estimators' compiled loops use these. A 3x3 matrix is a row-major
+# 9-tuple ("dcm9", ``c[3 * i + j] = C[i, j]``): numba keeps tuples in registers, where an array
+# argument would cost a reference-count round trip per call (more than the arithmetic). The
+# vectorized functions above are the same definitions for Python callers; tests hold both
+# against each other and against scipy.spatial.transform.
+
+
+@njit(cache=True, inline="always")
+def euler321_to_dcm9(phi: float, theta: float, psi: float) -> tuple:
+    """``C_BL = R1(phi) R2(theta) R3(psi)`` (3-2-1, passive) as a dcm9."""
+    cf = math.cos(phi)
+    sf = math.sin(phi)
+    ct = math.cos(theta)
+    st = math.sin(theta)
+    cp = math.cos(psi)
+    sp = math.sin(psi)
+    return (
+        ct * cp,
+        ct * sp,
+        -st,
+        -cf * sp + sf * st * cp,
+        cf * cp + sf * st * sp,
+        sf * ct,
+        sf * sp + cf * st * cp,
+        -sf * cp + cf * st * sp,
+        cf * ct,
+    )
+
+
+@njit(cache=True, inline="always")
+def dcm9_to_euler321(c: tuple) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (rad) of a 3-2-1 dcm9 ``C_BL``; pitch in [-pi/2, pi/2]."""
+    s = c[2]
+    if s > 1.0:
+        s = 1.0
+    elif s < -1.0:
+        s = -1.0
+    return math.atan2(c[5], c[8]), -math.asin(s), math.atan2(c[1], c[0])
+
+
+@njit(cache=True, inline="always")
+def quat_to_dcm9(x: float, y: float, z: float, w: float) -> tuple:
+    """Passive dcm9 of a unit scalar-last quaternion: ``(w^2 - |v|^2) I + 2 v v^T - 2 w [v x]``."""
+    d = w * w - x * x - y * y - z * z
+    return (
+        d + 2.0 * x * x,
+        2.0 * (x * y + w * z),
+        2.0 * (x * z - w * y),
+        2.0 * (x * y - w * z),
+        d + 2.0 * y * y,
+        2.0 * (y * z + w * x),
+        2.0 * (x * z + w * y),
+        2.0 * (y * z - w * x),
+        d + 2.0 * z * z,
+    )
+
+
+@njit(cache=True, inline="always")
+def dcm9_to_quat(c: tuple) -> tuple[float, float, float, float]:
+    """Scalar-last unit quaternion (w >= 0) of a passive dcm9, Shepperd's method with the
+    branch choice of :func:`dcm_to_quat` (the largest of 4x^2, 4y^2, 4z^2, 4w^2)."""
+    tr = c[0] + c[4] + c[8]
+    k0 = 1.0 + 2.0 * c[0] - tr
+    k1 = 1.0 + 2.0 * c[4] - tr
+    k2 = 1.0 + 2.0 * c[8] - tr
+    k3 = 1.0 + tr
+    idx = 0
+    best = k0
+    if k1 > best:
+        idx = 1
+        best = k1
+    if k2 > best:
+        idx = 2
+        best = k2
+    if k3 > best:
+        idx = 3
+        best = k3
+    r = math.sqrt(best)
+    ri = 1.0 / r
+    if idx == 3:
+        x, y, z, w = (c[5] - c[7]) * ri, (c[6] - c[2]) * ri, (c[1] - c[3]) * ri, r
+    elif idx == 0:
+        x, y, z, w = r, (c[1] + c[3]) * ri, (c[2] + c[6]) * ri, (c[5] - c[7]) * ri
+    elif idx == 1:
+        x, y, z, w = (c[1] + c[3]) * ri, r, (c[5] + c[7]) * ri, (c[6] - c[2]) * ri
+    else:
+        x, y, z, w = (c[2] + c[6]) * ri, (c[5] + c[7]) * ri, r, (c[1] - c[3]) * ri
+    # 0.5 * sign(w), then renormalise (one division)
+    f = (-0.5 if w < 0 else 0.5) / math.sqrt(0.25 * (x * x + y * y + z * z + w * w))
+    return x * f, y * f, z * f, w * f
+
+
+@njit(cache=True, inline="always")
+def incremental_dcm9(t0: float, t1: float, t2: float) -> tuple:
+    """Second-order incremental DCM of eq. 8 (docs/model.md), ``I - [t x] + (t t^T - |t|^2 I) / 2``.
+
+    ``t`` (rad, body) is the rotation over one gyro step; the result maps components at
+    the start of the step to components at its end.
+    """
+    tt = t0 * t0 + t1 * t1 + t2 * t2
+    return (
+        1.0 + 0.5 * (t0 * t0 - tt),
+        t2 + 0.5 * t0 * t1,
+        -t1 + 0.5 * t0 * t2,
+        -t2 + 0.5 * t1 * t0,
+        1.0 + 0.5 * (t1 * t1 - tt),
+        t0 + 0.5 * t1 * t2,
+        t1 + 0.5 * t2 * t0,
+        -t0 + 0.5 * t2 * t1,
+        1.0 + 0.5 * (t2 * t2 - tt),
+    )
+
+
+@njit(cache=True, inline="always")
+def rotvec_to_dcm9(t0: float, t1: float, t2: float) -> tuple:
+    """Exact ``exp(-[t x])`` (Rodrigues) of a rotation vector (rad) as a dcm9."""
+    a2 = t0 * t0 + t1 * t1 + t2 * t2
+    if a2 < 1e-12:
+        return incremental_dcm9(t0, t1, t2)  # second order is exact to rounding here
+    a = math.sqrt(a2)
+    s = math.sin(a) / a
+    c = (1.0 - math.cos(a)) / a2
+    return (
+        1.0 - c * (t1 * t1 + t2 * t2),
+        s * t2 + c * t0 * t1,
+        -s * t1 + c * t0 * t2,
+        -s * t2 + c * t1 * t0,
+        1.0 - c * (t0 * t0 + t2 * t2),
+        s * t0 + c * t1 * t2,
+        s * t1 + c * t2 * t0,
+        -s * t0 + c * t2 * t1,
+        1.0 - c * (t0 * t0 + t1 * t1),
+    )
+
+
+@njit(cache=True, inline="always")
+def small_rotation9(d0: float, d1: float, d2: float, c: tuple) -> tuple:
+    """``(I - [d x]) c`` for a small rotation ``d`` (rad): a correction (eq. 26) or sensor noise."""
+    return (
+        c[0] + d2 * c[3] - d1 * c[6],
+        c[1] + d2 * c[4] - d1 * c[7],
+        c[2] + d2 * c[5] - d1 * c[8],
+        -d2 * c[0] + c[3] + d0 * c[6],
+        -d2 * c[1] + c[4] + d0 * c[7],
+        -d2 * c[2] + c[5] + d0 * c[8],
+        d1 * c[0] - d0 * c[3] + c[6],
+        d1 * c[1] - d0 * c[4] + c[7],
+        d1 * c[2] - d0 * c[5] + c[8],
+    )
+
+
+@njit(cache=True, inline="always")
+def orthonormalize9(c: tuple) -> tuple:
+    """One Newton step ``C + (I - C C^T) C / 2`` toward orthonormality (quadratically convergent)."""
+    e00 = 1.0 - (c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+    e11 = 1.0 - (c[3] * c[3] + c[4] * c[4] + c[5] * c[5])
+    e22 = 1.0 - (c[6] * c[6] + c[7] * c[7] + c[8] * c[8])
+    e01 = -(c[0] * c[3] + c[1] * c[4] + c[2] * c[5])
+    e02 = -(c[0] * c[6] + c[1] * c[7] + c[2] * c[8])
+    e12 = -(c[3] * c[6] + c[4] * c[7] + c[5] * c[8])
+    return (
+        c[0] + 0.5 * (e00 * c[0] + e01 * c[3] + e02 * c[6]),
+        c[1] + 0.5 * (e00 * c[1] + e01 * c[4] + e02 * c[7]),
+        c[2] + 0.5 * (e00 * c[2] + e01 * c[5] + e02 * c[8]),
+        c[3] + 0.5 * (e01 * c[0] + e11 * c[3] + e12 * c[6]),
+        c[4] + 0.5 * (e01 * c[1] + e11 * c[4] + e12 * c[7]),
+        c[5] + 0.5 * (e01 * c[2] + e11 * c[5] + e12 * c[8]),
+        c[6] + 0.5 * (e02 * c[0] + e12 * c[3] + e22 * c[6]),
+        c[7] + 0.5 * (e02 * c[1] + e12 * c[4] + e22 * c[7]),
+        c[8] + 0.5 * (e02 * c[2] + e12 * c[5] + e22 * c[8]),
+    )
+
+
+@njit(cache=True, inline="always")
+def mul9(a: tuple, b: tuple) -> tuple:
+    """``a @ b`` of two dcm9."""
+    return (
+        a[0] * b[0] + a[1] * b[3] + a[2] * b[6],
+        a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+        a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
+        a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
+        a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[3] + a[8] * b[6],
+        a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+        a[6] * b[2] + a[7] * b[5] + a[8] * b[8],
+    )
+
+
+@njit(cache=True, inline="always")
+def mul9_nt(a: tuple, b: tuple) -> tuple:
+    """``a @ b.T`` of two dcm9 (e.g. ``C_BL = C_BI C_LI^T``)."""
+    return (
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2],
+        a[0] * b[3] + a[1] * b[4] + a[2] * b[5],
+        a[0] * b[6] + a[1] * b[7] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[1] + a[5] * b[2],
+        a[3] * b[3] + a[4] * b[4] + a[5] * b[5],
+        a[3] * b[6] + a[4] * b[7] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[1] + a[8] * b[2],
+        a[6] * b[3] + a[7] * b[4] + a[8] * b[5],
+        a[6] * b[6] + a[7] * b[7] + a[8] * b[8],
+    )
+
+
+@njit(cache=True, inline="always")
+def mul9_tn(a: tuple, b: tuple) -> tuple:
+    """``a.T @ b`` of two dcm9."""
+    return (
+        a[0] * b[0] + a[3] * b[3] + a[6] * b[6],
+        a[0] * b[1] + a[3] * b[4] + a[6] * b[7],
+        a[0] * b[2] + a[3] * b[5] + a[6] * b[8],
+        a[1] * b[0] + a[4] * b[3] + a[7] * b[6],
+        a[1] * b[1] + a[4] * b[4] + a[7] * b[7],
+        a[1] * b[2] + a[4] * b[5] + a[7] * b[8],
+        a[2] * b[0] + a[5] * b[3] + a[8] * b[6],
+        a[2] * b[1] + a[5] * b[4] + a[8] * b[7],
+        a[2] * b[2] + a[5] * b[5] + a[8] * b[8],
+    )
+
+
+@njit(cache=True, inline="always")
+def mul9_vec(c: tuple, x0: float, x1: float, x2: float) -> tuple[float, float, float]:
+    """``c @ x`` for a dcm9 and a 3-vector."""
+    return (
+        c[0] * x0 + c[1] * x1 + c[2] * x2,
+        c[3] * x0 + c[4] * x1 + c[5] * x2,
+        c[6] * x0 + c[7] * x1 + c[8] * x2,
+    )
+
+
+@njit(cache=True, inline="always")
+def residual9(e: tuple) -> tuple[float, float, float]:
+    """``r = 1/2 vex(E^T - E)`` of ``E ~ I - [r x]`` (eq. 22): the small angle ``E`` rotates by."""
+    return 0.5 * (e[5] - e[7]), 0.5 * (e[6] - e[2]), 0.5 * (e[1] - e[3])
+
+
+@njit(cache=True, inline="always")
+def load9(a: np.ndarray, off: int) -> tuple:
+    """``a[off:off + 9]`` (a flat row-major 3x3) as a dcm9, without making a view."""
+    return (
+        a[off], a[off + 1], a[off + 2], a[off + 3], a[off + 4],
+        a[off + 5], a[off + 6], a[off + 7], a[off + 8],
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def store9(a: np.ndarray, off: int, c: tuple) -> None:
+    """``a[off:off + 9] = c`` for a dcm9."""
+    for i in range(9):
+        a[off + i] = c[i]
+
+
+@njit(cache=True, inline="always")
+def load33(m: np.ndarray) -> tuple:
+    """A (3, 3) array as a dcm9."""
+    return (
+        m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1], m[2, 2],
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def store33(m: np.ndarray, c: tuple) -> None:
+    """``m[:, :] = c`` for a (3, 3) array and a dcm9."""
+    for i in range(3):
+        for j in range(3):
+            m[i, j] = c[3 * i + j]

@@ -20,9 +20,23 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from toolkit._jit import njit
 from toolkit.errors import ConfigError
-from toolkit.estimators._kernels import lowpass_kernel
 from toolkit.estimators.types import F64
+
+
+@njit(cache=True)
+def lowpass_kernel(
+    x: np.ndarray, b0: float, b1: float, a1: float, st: np.ndarray, y: np.ndarray
+) -> None:
+    """First-order IIR ``y_k = b0 x_k + b1 x_{k-1} - a1 y_{k-1}`` per column; ``st`` = [x_prev(3), y_prev(3)]."""
+    n = x.shape[0]
+    for k in range(n):
+        for j in range(3):
+            v = b0 * x[k, j] + b1 * st[j] - a1 * st[3 + j]
+            st[j] = x[k, j]
+            st[3 + j] = v
+            y[k, j] = v
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,132 +1,304 @@
-"""Steady-state Kalman filter of the paper (MODEL.md eqs. 6-28): constant per-axis gains.
+"""Steady-state Kalman filter of the paper (docs/model.md eqs. 6-28): constant per-axis gains.
 
-Prediction at every gyro step (eqs. 6-9)::
+Prediction at every gyro step (eqs. 6-9, in :mod:`toolkit.estimators.engine`)::
 
     theta_hat_k = phi_k - T_gyro b_hat,   C_{k,k-1} = I - [t x] + (t t^T - |t|^2 I)/2,
     C_{k,I} = C_{k,k-1} C_{k-1,I}
 
-Correction every T_up, per axis i with a measurement (eqs. 22-28)::
+Correction every T_up, per measured body axis i (eqs. 22-28)::
 
-    E = C_att,I C_hat_I,n,   r = 1/2 vex(E^T - E),   C_att,I = C_BL(meas) C_LI(nav)
-    C(+) = (I - [delta x]) C(-),  delta_i = (1 - zeta_i^-2) r_i
-    b(+)_i = b(-)_i - S_u,i / (zeta_i T_up) r_i
+    r = 1/2 vex(E^T - E)   (the measurement model, :mod:`toolkit.estimators.measurements`)
+    C(+) = (I - [delta x]) C(-),  delta_i = (1 - zeta_i^-2) r_i       (eq. 24)
+    b(+)_i = b(-)_i - S_u,i / (zeta_i T_up) r_i                         (eq. 25)
 
-and the paper's third gain (S_e,i / zeta_i)^2 (MODEL.md): that part of the
-correction estimates the readout error e_k of the corrected gyro sample, which
-sits on the accumulated angle and leaves the estimate by itself with the next
-increment (it carries e_{k+1} - e_k). The next gyro step therefore rotates it back,
+and the paper's third gain (S_e,i / zeta_i)^2 (eq. 28): that part of the correction
+estimates the readout error e_k of the corrected gyro sample, which sits on the
+accumulated angle and leaves the estimate by itself with the next increment (it
+carries e_{k+1} - e_k). The next gyro step therefore rotates it back,
 ``C <- (I + [rho x]) C``, ``rho_i = (S_e,i / zeta_i)^2 r_i``, so the correction carried
 forward is ``(1 - (1 + S_e,i^2) zeta_i^-2) r_i``: the split ``p_theta_fwd`` and
 ``dropout_variance`` assume. If gyro samples are lost after the correction (the gap
 is bridged) the removing increment is lost with them, and the readout part stays.
 
-Decisions (shared with :mod:`toolkit.estimators.ekf`, implemented in
-:mod:`toolkit.estimators._kernels`):
-
-Initialisation
-    From the first attitude measurement with any axis (missing axes: 0
-    relative to LVLH), bias 0. Gyro samples before it propagate from
-    ``C_BI = init_C_LI`` at the start of the first increment; the first
-    measurement then re-initialises.
-Update epochs
-    The first correction is made at the first measurement at or after
-    ``t_init + T_up``, then on the grid ``t_init + j T_up``: a measurement is
-    due when ``t_m >= next_epoch - (t_m - t_previous_measurement) / 2`` (half a
-    sensor period of jitter tolerated), and the next epoch is the first grid
-    point at least ``T_up / 2`` after it. A measurement without any axis does
-    not use up the epoch; a missing axis at an epoch is simply not corrected.
-Measurements between gyro samples
-    Processed before the next gyro sample, against the estimate carried from
-    the last gyro time to ``t_m`` with the smoothed rate (exact when the
-    sensor and gyro clocks coincide, as in the toolkit's recordings).
-Gyro gaps
-    ``t_k - t_{k-1} > 1.5 T_gyro``: the uncovered time is bridged with the
-    smoothed (EMA, factor 0.1) bias-corrected rate; the reported variance of
-    each axis grows by the bridging error ``Var(rate_ema) g^2`` until its next
-    correction (the dropout formula already grows over the gap's duration).
 Reported 1 sigma
     The analytic periodic steady state (:mod:`toolkit.estimators.steady_state`):
-    ``sqrt(P_tt(+))`` at a correction, then ``sqrt(dropout_variance(tau))``
-    with tau the time since that axis's last correction, so it draws the
-    saw-tooth up to ``sqrt(P_tt(-))`` and keeps growing while an axis has no
-    measurement. ``cov_post`` holds the same per-axis 2x2 blocks in the error
-    state ``[eps, b_hat - b]`` (cross term ``-P_tb``). No innovation gate.
-Resumable
-    ``run_sskf(whole)`` equals ``run_sskf`` over consecutive blocks, bitwise,
-    when the input is split at times (all samples at or before the split time
-    in the earlier block), e.g. 5 gyro samples and <= 1 measurement per block.
+    ``sqrt(P_tt(+))`` at a correction, then ``sqrt(dropout_variance(tau))`` with tau
+    the time since that axis's last correction, so it draws the saw-tooth up to
+    ``sqrt(P_tt(-))`` and keeps growing while an axis has no measurement; bridged gyro
+    gaps add the bridging variance until the axis's next correction. ``cov_post``
+    holds the same per-axis 2x2 blocks in the error state ``[eps, b_hat - b]`` (cross
+    term ``-P_tb``). No innovation gate.
+Yaw missing (eclipse)
+    The nadir tilt's yaw component is corrected with the yaw gains (it is the part of
+    the tilt the body z axis carries at large attitudes, ~0 when Earth pointing), but
+    the yaw sigma keeps growing (conservative).
+
+The rules the filters share (initialisation, update epochs, measurements between
+gyro samples, gyro gaps, resumability) are the engine's.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from typing import NamedTuple
 
 import numpy as np
 
+from toolkit._jit import njit
 from toolkit.config import FilterConfig
-from toolkit.estimators import _kernels as K
-from toolkit.estimators import _runner as R
+from toolkit.estimators import engine as E
+from toolkit.estimators.measurements import KIND_NADIR, Observation
+from toolkit.estimators.runner import FilterSpec, FilterState, run_filter
+from toolkit.estimators.state import (
+    F_RD_PENDING,
+    I_T_CORR,
+    Common,
+    GyroRows,
+    Hooks,
+    KState,
+    MeasRows,
+)
 from toolkit.estimators.steady_state import SteadyState, steady_state
 from toolkit.estimators.types import FilterInputs, FilterOutput
+from toolkit.rotations import load9, orthonormalize9, small_rotation9, store9
+
+Axes3 = tuple[float, float, float]
 
 
-@dataclass(frozen=True, slots=True)
-class SskfState(R.KernelState):
-    """The SSKF's state between calls (floats (59,), ints (11,); see ``_runner.KernelState``)."""
+class SskfParams(NamedTuple):
+    """Per-axis constants of the SSKF from the closed forms (steady_state.SteadyState)."""
+
+    gain_theta: Axes3
+    gain_bias: Axes3
+    gain_readout: Axes3
+    p_post: Axes3
+    p_fwd: Axes3
+    p_tb_fwd: Axes3
+    p_bb: Axes3
+    p_tb_post: Axes3
 
 
-def sskf_params(cfg: FilterConfig) -> tuple[np.ndarray, np.ndarray, SteadyState]:
-    """Parameter vectors of the kernel and the closed-form steady state of the three axes."""
-    R.check_config(cfg)
+def sskf_params(cfg: FilterConfig) -> SskfParams:
+    return sskf_params_and_steady_state(cfg)[0]
+
+
+def sskf_params_and_steady_state(cfg: FilterConfig) -> tuple[SskfParams, SteadyState]:
+    """The kernel's constants and the closed-form steady state of the three axes."""
     ss = steady_state(
         cfg.sigma_v, cfg.sigma_u, cfg.sigma_e, np.asarray(cfg.sigma_n), cfg.t_update_s
     )
-    par = R.base_params(cfg)
-    par[K.P_GT : K.P_GT + 3] = ss.gain_theta
-    par[K.P_GB : K.P_GB + 3] = ss.gain_bias
-    par[K.P_PPOST : K.P_PPOST + 3] = ss.p_theta_post
-    par[K.P_PFWD : K.P_PFWD + 3] = ss.p_theta_fwd
-    par[K.P_PTBF : K.P_PTBF + 3] = ss.p_theta_bias_fwd
-    par[K.P_PBB : K.P_PBB + 3] = ss.p_bias_post
-    par[K.P_PTBP : K.P_PTBP + 3] = ss.p_theta_bias_post
-    par[K.P_GR : K.P_GR + 3] = ss.gain_readout
-    return par, R.int_params(cfg), ss
+
+    def a(x: np.ndarray) -> Axes3:
+        return tuple(float(v) for v in np.broadcast_to(x, (3,)))  # type: ignore[return-value]
+
+    fp = SskfParams(
+        gain_theta=a(ss.gain_theta),
+        gain_bias=a(ss.gain_bias),
+        gain_readout=a(ss.gain_readout),
+        p_post=a(ss.p_theta_post),
+        p_fwd=a(ss.p_theta_fwd),
+        p_tb_fwd=a(ss.p_theta_bias_fwd),
+        p_bb=a(ss.p_bias_post),
+        p_tb_post=a(ss.p_theta_bias_post),
+    )
+    return fp, ss
 
 
-def initial_sskf_state(cfg: FilterConfig) -> SskfState:
+# --- hooks ---------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def axis_cov(st: KState, cp: Common, fp: SskfParams, t: int, i: int) -> tuple[float, float, float]:
+    """Analytic (P_tt, P_tb, P_bb) of axis ``i`` at ``t`` (paper sign: P_tb > 0): the
+    saw-tooth between corrections and the growth across a dropout (dropout_variance)."""
+    dt_ns = t - st.i[I_T_CORR + i]
+    if dt_ns == 0:
+        return fp.p_post[i], fp.p_tb_post[i], fp.p_bb[i]
+    tau = dt_ns * 1e-9
+    sv2 = cp.sigma_v * cp.sigma_v
+    su2 = cp.sigma_u * cp.sigma_u
+    ptt = (
+        fp.p_fwd[i]
+        + tau * (2.0 * fp.p_tb_fwd[i] + tau * fp.p_bb[i])
+        + sv2 * tau
+        + su2 / 3.0 * tau * tau * tau
+        + st.extra[i]
+    )
+    ptb = fp.p_tb_fwd[i] + tau * fp.p_bb[i] + 0.5 * su2 * tau * tau
+    return ptt, ptb, fp.p_bb[i] + su2 * tau
+
+
+@njit(cache=True, inline="always")
+def init_cov(st: KState, fp: SskfParams) -> None:
+    """Analytic covariance: nothing to initialise (the bridged variance is reset with the state)."""
+
+
+@njit(cache=True, inline="always")
+def pre_step(st: KState, c: tuple) -> tuple:
+    """Take back the readout part of the last correction (eq. 28; see the module docstring).
+
+    This increment carries e_k+1 - e_k, removing the corrected sample's readout error
+    e_k itself, so the part of the correction that estimated it comes out again; net
+    carried forward: 1 - (1 + S_e^2) zeta^-2 of r (what P_fwd / dropout_variance assume).
+    """
+    if st.f[F_RD_PENDING] != 0.0:
+        c = orthonormalize9(small_rotation9(-st.rd[0], -st.rd[1], -st.rd[2], c))
+        for i in range(3):
+            st.rd[i] = 0.0
+        st.f[F_RD_PENDING] = 0.0
+    return c
+
+
+@njit(cache=True, inline="always")
+def propagate_cov(
+    st: KState, cp: Common, fp: SskfParams, a: tuple, t0: float, t1: float, t2: float
+) -> None:
+    """Analytic covariance: nothing to propagate."""
+
+
+@njit(cache=True, inline="always")
+def gap_cov(st: KState, cp: Common, fp: SskfParams, cg: tuple, g: float, dvar: float) -> None:
+    """A bridged gap adds its bridging variance to every axis until that axis's next correction."""
+    for i in range(3):
+        st.extra[i] += dvar
+
+
+@njit(cache=True)
+def correct(
+    st: KState, cp: Common, fp: SskfParams, obs: Observation, m: int, mo: MeasRows, tm: int
+) -> None:
+    """Per-axis constant-gain correction (eqs. 24-25, 28)."""
+    nadir = obs.kind[0] == KIND_NADIR
+    r = obs.r
+    nis = 0.0
+    nvalid = 0
+    d0 = 0.0
+    d1 = 0.0
+    d2 = 0.0
+    for i in range(3):
+        d = 0.0
+        if obs.axis[i] == 0:
+            if nadir:
+                # the observed yaw component of r_perp (module docstring); sigma keeps growing
+                d = fp.gain_theta[i] * r[i]
+                st.b[i] -= fp.gain_bias[i] * r[i]
+                st.rd[i] += fp.gain_readout[i] * r[i]
+                st.f[F_RD_PENDING] = 1.0
+        else:
+            nvalid += 1
+            ptt, ptb, pbb = axis_cov(st, cp, fp, tm, i)
+            sn = cp.sigma_n[i]
+            s = ptt + sn * sn
+            mo.innov[m, i] = r[i]
+            mo.isig[m, i] = math.sqrt(s)
+            nis += r[i] * r[i] / s
+            d = fp.gain_theta[i] * r[i]  # delta_i = (1 - zeta^-2) r_i (eq. 24)
+            st.b[i] -= fp.gain_bias[i] * r[i]  # eq. 25
+            # readout part (S_e/zeta)^2 r_i (eq. 28): the next gyro step takes it back
+            st.rd[i] += fp.gain_readout[i] * r[i]
+            st.f[F_RD_PENDING] = 1.0
+            st.i[I_T_CORR + i] = tm
+            st.extra[i] = 0.0
+        if i == 0:
+            d0 = d
+        elif i == 1:
+            d1 = d
+        else:
+            d2 = d
+    store9(st.C, 0, orthonormalize9(small_rotation9(d0, d1, d2, load9(st.C, 0))))
+    mo.used[m] = True
+    mo.nis[m] = nis
+    mo.dof[m] = nvalid
+
+
+@njit(cache=True, inline="always")
+def axis_sigma(st: KState, cp: Common, fp: SskfParams, tk: int, i: int) -> tuple[float, float]:
+    """Reported (attitude, bias) 1 sigma of axis i at tk: sqrt(P_tt(+)) at a correction, the
+    saw-tooth / dropout growth since the axis's last correction otherwise (dropout_variance)."""
+    if tk == st.i[I_T_CORR + i]:
+        return math.sqrt(fp.p_post[i]), math.sqrt(fp.p_bb[i])
+    sv2 = cp.sigma_v * cp.sigma_v
+    su2 = cp.sigma_u * cp.sigma_u
+    su2_3 = su2 / 3.0
+    tau = (tk - st.i[I_T_CORR + i]) * 1e-9
+    v = (
+        fp.p_fwd[i]
+        + tau * (2.0 * fp.p_tb_fwd[i] + tau * fp.p_bb[i])
+        + sv2 * tau
+        + su2_3 * tau * tau * tau
+        + st.extra[i]
+    )
+    return math.sqrt(v), math.sqrt(fp.p_bb[i] + su2 * tau)
+
+
+@njit(cache=True, inline="always")
+def sigma_row(st: KState, cp: Common, fp: SskfParams, tk: int) -> tuple:
+    a0, b0 = axis_sigma(st, cp, fp, tk, 0)
+    a1, b1 = axis_sigma(st, cp, fp, tk, 1)
+    a2, b2 = axis_sigma(st, cp, fp, tk, 2)
+    return a0, a1, a2, b0, b1, b2
+
+
+@njit(cache=True, inline="always")
+def meas_row(st: KState, cp: Common, fp: SskfParams, tm: int, mo: MeasRows, m: int) -> None:
+    """cov_post of sample m: the analytic per-axis blocks in the error state [eps, b_hat - b]."""
+    for i in range(3):
+        ptt, ptb, pbb = axis_cov(st, cp, fp, tm, i)
+        mo.cov[m, i, i] = ptt
+        # filter error state [eps, b_hat - b]: the cross term has the opposite sign
+        mo.cov[m, i, 3 + i] = -ptb
+        mo.cov[m, 3 + i, i] = -ptb
+        mo.cov[m, 3 + i, 3 + i] = pbb
+
+
+SSKF_HOOKS = Hooks(
+    init_cov=init_cov,
+    increment=E.bias_increment,
+    pre_step=pre_step,
+    propagate_cov=propagate_cov,
+    gap_cov=gap_cov,
+    correct=correct,
+    sigma_row=sigma_row,
+    meas_row=meas_row,
+)
+
+
+@njit(cache=True)
+def sskf_kernel(
+    cp: Common,
+    fp: SskfParams,
+    gyro_t: np.ndarray,
+    dth: np.ndarray,
+    meas_t: np.ndarray,
+    eul: np.ndarray,
+    quat: np.ndarray,
+    cli: np.ndarray,
+    init_cli: np.ndarray,
+    st: KState,
+    go: GyroRows,
+    mo: MeasRows,
+) -> None:
+    """The engine's event loop with the SSKF's hooks."""
+    E.run_events(SSKF_HOOKS, cp, fp, gyro_t, dth, meas_t, eul, quat, cli, init_cli, st, go, mo)
+
+
+SSKF = FilterSpec(
+    name="sskf", label="SSKF", n_cov=0, n_cal=0, params=sskf_params, kernel=sskf_kernel
+)
+
+
+def initial_sskf_state(cfg: FilterConfig) -> FilterState:
     """The state before any sample."""
-    par, ipar, _ = sskf_params(cfg)
-    fs, ist = R.new_state()
-    return SskfState(cfg, fs, ist, par, ipar)
+    from toolkit.estimators.runner import initial_state
+
+    return initial_state(SSKF, cfg)
 
 
 def run_sskf(
-    inputs: FilterInputs, cfg: FilterConfig, state: SskfState | None = None
-) -> tuple[FilterOutput, SskfState]:
-    """Run the SSKF over ``inputs`` (continuing from ``state``); returns the output and the new state.
-
-    See the module docstring for the rules; shapes and units are those of
-    :class:`~toolkit.estimators.types.FilterOutput`. Raises
-    :class:`~toolkit.errors.InputError` for unusable inputs and
-    :class:`~toolkit.errors.ConfigError` for an unusable ``cfg`` or a state
-    made with another configuration.
-    """
-    if state is None:
-        state = initial_sskf_state(cfg)
-    else:
-        R.check_state_config(state, cfg, "run_sskf")
-    fs = state.floats.copy()
-    ist = state.ints.copy()
-    gt, dth, mt, eul, cli, icli = R.prepare(inputs, ist)
-    o = R.alloc_outputs(len(gt), len(mt))
-    K.sskf_kernel(
-        gt, dth, mt, eul, cli, icli, state.par, state.ipar, fs, ist,
-        o["q_BI"], o["bias_B_rad_s"], o["sigma_att_rad"], o["sigma_bias_rad_s"], o["rate_BI_B_rad_s"],
-        o["meas_used"], o["innovation_rad"], o["innovation_sigma_rad"], o["nis"], o["nis_dof"],
-        o["cov_post"],
-    )  # fmt: skip
-    out = FilterOutput(name="sskf", t_ns=gt, **o)
-    return out, SskfState(state.cfg, fs, ist, state.par, state.ipar)
+    inputs: FilterInputs, cfg: FilterConfig, state: FilterState | None = None
+) -> tuple[FilterOutput, FilterState]:
+    """Run the SSKF over ``inputs`` (continuing from ``state``); returns the output and the new state."""
+    return run_filter(SSKF, inputs, cfg, state)
 
 
-__all__ = ["SskfState", "initial_sskf_state", "run_sskf", "sskf_params"]
+__all__ = ["SSKF", "SskfParams", "initial_sskf_state", "run_sskf", "sskf_params"]

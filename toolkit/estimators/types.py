@@ -27,8 +27,12 @@ class FilterInputs:
     meas_euler_BL_rad  (M, 3)    measured roll, pitch, yaw of B relative to L (3-2-1);
                                  NaN where that axis has no measurement (yaw in eclipse)
     meas_C_LI          (M, 3, 3) LVLH frame at each measurement time, from navigation
+                                 (needed for Euler samples; NaN allowed at quaternion samples)
     init_C_LI          (3, 3)    LVLH at the start, used when no attitude measurement
                                  precedes the first gyro sample (attitude initialised to LVLH)
+    meas_q_BI          (M, 4) | None  star-tracker attitude q_BI relative to ECI (scalar-last);
+                                 a finite row makes that sample a quaternion sample (its
+                                 Euler angles are then ignored), NaN rows elsewhere
     """
 
     gyro_t_ns: I64
@@ -37,6 +41,7 @@ class FilterInputs:
     meas_euler_BL_rad: F64
     meas_C_LI: F64
     init_C_LI: F64
+    meas_q_BI: F64 | None = None
 
     def __post_init__(self) -> None:
         n, m = len(self.gyro_t_ns), len(self.meas_t_ns)
@@ -52,6 +57,8 @@ class FilterInputs:
             raise ValueError(f"meas_C_LI must be ({m}, 3, 3), got {self.meas_C_LI.shape}")
         if self.init_C_LI.shape != (3, 3):
             raise ValueError("init_C_LI must be (3, 3)")
+        if self.meas_q_BI is not None and self.meas_q_BI.shape != (m, 4):
+            raise ValueError(f"meas_q_BI must be ({m}, 4), got {self.meas_q_BI.shape}")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -74,6 +81,10 @@ class FilterOutput:
       rejected           (M, 3)    the innovation gate rejected that axis
       cov_post           (M, 6, 6) covariance of [attitude error (B), bias error] after the
                                    sample (SSKF: its analytic steady-state blocks)
+      calibration        (M, 9) | None  gyro calibration estimate after the sample (the
+                                   calibrating filter): scale factors x, y, z, then the
+                                   misalignments xy, xz, yx, yz, zx, zy (rad)
+      calibration_sigma  (M, 9) | None  its reported 1 sigma
     """
 
     name: str
@@ -90,3 +101,5 @@ class FilterOutput:
     nis_dof: NDArray[np.int64]
     rejected: B
     cov_post: F64
+    calibration: F64 | None = None
+    calibration_sigma: F64 | None = None

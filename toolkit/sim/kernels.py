@@ -26,7 +26,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from toolkit._jit import njit
+from toolkit.rotations import (
+    dcm9_to_euler321,
+    euler321_to_dcm9,
+    load33,
+    mul9_nt,
+    mul9_vec,
+    quat_to_dcm9,
+    small_rotation9,
+)
 
 NX = 13  # length of the dynamics state vector
 
@@ -126,62 +136,8 @@ def orbit_rv(t_s: float, orb: np.ndarray, r_I: np.ndarray, v_I: np.ndarray) -> N
 
 
 # ============================================================================================
-# attitude math
+# attitude math: the compiled kernels of toolkit.rotations (the one home of the geometry)
 # ============================================================================================
-
-
-@njit(cache=True)
-def quat_to_dcm(q: np.ndarray, C: np.ndarray) -> None:
-    """Passive DCM of a unit scalar-last quaternion (see module docstring), in place."""
-    x, y, z, w = q[0], q[1], q[2], q[3]
-    d = w * w - x * x - y * y - z * z
-    C[0, 0] = d + 2.0 * x * x
-    C[0, 1] = 2.0 * (x * y + w * z)
-    C[0, 2] = 2.0 * (x * z - w * y)
-    C[1, 0] = 2.0 * (x * y - w * z)
-    C[1, 1] = d + 2.0 * y * y
-    C[1, 2] = 2.0 * (y * z + w * x)
-    C[2, 0] = 2.0 * (x * z + w * y)
-    C[2, 1] = 2.0 * (y * z - w * x)
-    C[2, 2] = d + 2.0 * z * z
-
-
-@njit(cache=True)
-def euler321_from_dcm(C: np.ndarray, out: np.ndarray) -> None:
-    """Roll, pitch, yaw (rad) of ``C_BL = R1(roll) R2(pitch) R3(yaw)``, in place."""
-    out[0] = math.atan2(C[1, 2], C[2, 2])
-    s = C[0, 2]
-    if s > 1.0:
-        s = 1.0
-    elif s < -1.0:
-        s = -1.0
-    out[1] = -math.asin(s)
-    out[2] = math.atan2(C[0, 1], C[0, 0])
-
-
-@njit(cache=True)
-def euler321_to_dcm(e: np.ndarray, C: np.ndarray) -> None:
-    """``C_BL = R1(roll) R2(pitch) R3(yaw)`` from ``e = [roll, pitch, yaw]`` (rad), in place."""
-    cf, sf = math.cos(e[0]), math.sin(e[0])
-    ct, st = math.cos(e[1]), math.sin(e[1])
-    cp, sp = math.cos(e[2]), math.sin(e[2])
-    C[0, 0] = ct * cp
-    C[0, 1] = ct * sp
-    C[0, 2] = -st
-    C[1, 0] = -cf * sp + sf * st * cp
-    C[1, 1] = cf * cp + sf * st * sp
-    C[1, 2] = sf * ct
-    C[2, 0] = sf * sp + cf * st * cp
-    C[2, 1] = -sf * cp + cf * st * sp
-    C[2, 2] = cf * ct
-
-
-@njit(cache=True)
-def mat_mul_abt(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
-    """``out = A @ B.T`` for 3x3 matrices (e.g. ``C_BL = C_BI @ C_LI^T``)."""
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = A[i, 0] * B[j, 0] + A[i, 1] * B[j, 1] + A[i, 2] * B[j, 2]
 
 
 @njit(cache=True)
@@ -209,15 +165,11 @@ def gg_torque_scalar(
 ) -> tuple[float, float, float]:
     """Gravity-gradient torque (N m, body) ``3 mu / |r|^5 r_B x (J r_B)`` as a tuple.
 
-    ``q_BI`` need not be unit (normalized here); ``r_B = C_BI r_I`` with ``C_BI``
-    of :func:`quat_to_dcm` written out (no allocation: runs in every RK4 stage).
+    ``q_BI`` need not be unit (normalized here); ``r_B = C_BI r_I`` with the dcm9
+    kernels of :mod:`toolkit.rotations` (no allocation: runs in every RK4 stage).
     """
     nq = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-    x, y, z, w = qx / nq, qy / nq, qz / nq, qw / nq
-    d = w * w - x * x - y * y - z * z
-    rb0 = (d + 2.0 * x * x) * r0 + 2.0 * (x * y + w * z) * r1 + 2.0 * (x * z - w * y) * r2
-    rb1 = 2.0 * (x * y - w * z) * r0 + (d + 2.0 * y * y) * r1 + 2.0 * (y * z + w * x) * r2
-    rb2 = 2.0 * (x * z + w * y) * r0 + 2.0 * (y * z - w * x) * r1 + (d + 2.0 * z * z) * r2
+    rb0, rb1, rb2 = mul9_vec(quat_to_dcm9(qx / nq, qy / nq, qz / nq, qw / nq), r0, r1, r2)
     jr0 = J[0, 0] * rb0 + J[0, 1] * rb1 + J[0, 2] * rb2
     jr1 = J[1, 0] * rb0 + J[1, 1] * rb1 + J[1, 2] * rb2
     jr2 = J[2, 0] * rb0 + J[2, 1] * rb1 + J[2, 2] * rb2
@@ -402,21 +354,11 @@ def propagate(
 
 @njit(cache=True)
 def attitude_sensor(C_BL: np.ndarray, nu: np.ndarray, out: np.ndarray) -> None:
-    """Euler angles (rad) of ``C_att = (I - [nu x]) C_BL`` (MODEL.md, eq. 20), in place."""
-    # rows of (I - [nu x]): [1, nu3, -nu2], [-nu3, 1, nu1], [nu2, -nu1, 1]
-    n0, n1, n2 = nu[0], nu[1], nu[2]
-    m00 = C_BL[0, 0] + n2 * C_BL[1, 0] - n1 * C_BL[2, 0]
-    m01 = C_BL[0, 1] + n2 * C_BL[1, 1] - n1 * C_BL[2, 1]
-    m02 = C_BL[0, 2] + n2 * C_BL[1, 2] - n1 * C_BL[2, 2]
-    m12 = -n2 * C_BL[0, 2] + C_BL[1, 2] + n0 * C_BL[2, 2]
-    m22 = n1 * C_BL[0, 2] - n0 * C_BL[1, 2] + C_BL[2, 2]
-    out[0] = math.atan2(m12, m22)
-    if m02 > 1.0:
-        m02 = 1.0
-    elif m02 < -1.0:
-        m02 = -1.0
-    out[1] = -math.asin(m02)
-    out[2] = math.atan2(m01, m00)
+    """Euler angles (rad) of ``C_att = (I - [nu x]) C_BL`` (docs/model.md, eq. 20), in place."""
+    e0, e1, e2 = dcm9_to_euler321(small_rotation9(nu[0], nu[1], nu[2], load33(C_BL)))
+    out[0] = e0
+    out[1] = e1
+    out[2] = e2
 
 
 @njit(cache=True)
@@ -455,13 +397,12 @@ def pid_torque(
     a_d = pf[PF_GAINS + 2]
     n = pf[PF_ORBIT + ORB_N]
     t_ctrl = pf[PF_TCTRL]
-    C = np.empty((3, 3))
-    euler321_to_dcm(euler_hat, C)
+    C = euler321_to_dcm9(euler_hat[0], euler_hat[1], euler_hat[2])
     u = np.empty(3)
     e = np.empty(3)
     for i in range(3):
         e[i] = wrap_pi(pf[PF_CMD + i] - euler_hat[i])
-        w_com = -n * C[i, 1]
+        w_com = -n * C[3 * i + 1]
         u[i] = a_p * e[i] + a_i * (integ[i] + e[i] * t_ctrl) + a_d * (w_com - omega_hat[i])
     lim = pf[PF_MAXTQ]
     for i in range(3):
@@ -488,12 +429,8 @@ def pid_torque(
 @njit(cache=True)
 def _truth_row(x: np.ndarray, C_LI: np.ndarray, J: np.ndarray, row: np.ndarray) -> None:
     """Fill q, omega, Euler B rel. L and total momentum in ECI of a TRUTH row."""
-    C_BI = np.empty((3, 3))
-    quat_to_dcm(x[0:4], C_BI)
-    C_BL = np.empty((3, 3))
-    mat_mul_abt(C_BI, C_LI, C_BL)
-    e = np.empty(3)
-    euler321_from_dcm(C_BL, e)
+    C_BI = quat_to_dcm9(x[0], x[1], x[2], x[3])
+    e = dcm9_to_euler321(mul9_nt(C_BI, load33(C_LI)))  # C_BL = C_BI C_LI^T
     for i in range(4):
         row[TR_Q + i] = x[i]
     for i in range(3):
@@ -504,18 +441,13 @@ def _truth_row(x: np.ndarray, C_LI: np.ndarray, J: np.ndarray, row: np.ndarray) 
         hb[i] = J[i, 0] * x[4] + J[i, 1] * x[5] + J[i, 2] * x[6] + x[7 + i]
     for i in range(3):
         # H_I = C_IB H_B = C_BI^T H_B
-        row[TR_H + i] = C_BI[0, i] * hb[0] + C_BI[1, i] * hb[1] + C_BI[2, i] * hb[2]
+        row[TR_H + i] = C_BI[i] * hb[0] + C_BI[3 + i] * hb[1] + C_BI[6 + i] * hb[2]
 
 
 @njit(cache=True)
 def _ctrl_truth_row(x: np.ndarray, C_LI: np.ndarray, bias: np.ndarray, row: np.ndarray) -> None:
     """The truth in the ONBOARD layout (what the ideal estimator returns)."""
-    C_BI = np.empty((3, 3))
-    quat_to_dcm(x[0:4], C_BI)
-    C_BL = np.empty((3, 3))
-    mat_mul_abt(C_BI, C_LI, C_BL)
-    e = np.empty(3)
-    euler321_from_dcm(C_BL, e)
+    e = dcm9_to_euler321(mul9_nt(quat_to_dcm9(x[0], x[1], x[2], x[3]), load33(C_LI)))
     for i in range(4):
         row[OB_Q + i] = x[i]
     for i in range(3):
@@ -533,11 +465,12 @@ def _att_sample(
     att_sun: np.ndarray,
     att_meas: np.ndarray,
 ) -> None:
-    C_BI = np.empty((3, 3))
-    quat_to_dcm(x[0:4], C_BI)
-    C_BL = np.empty((3, 3))
-    mat_mul_abt(C_BI, C_LI_att[k], C_BL)
-    attitude_sensor(C_BL, att_nu[k], att_meas[k])
+    C_BL = mul9_nt(quat_to_dcm9(x[0], x[1], x[2], x[3]), load33(C_LI_att[k]))
+    nu = att_nu[k]
+    e0, e1, e2 = dcm9_to_euler321(small_rotation9(nu[0], nu[1], nu[2], C_BL))
+    att_meas[k, 0] = e0
+    att_meas[k, 1] = e1
+    att_meas[k, 2] = e2
     if not att_sun[k]:
         att_meas[k, 2] = np.nan  # no sun: the sun sensor gives no yaw
 
