@@ -26,7 +26,7 @@ p, rrd = Path(sys.argv[1]), Path(sys.argv[2])
 t0 = time.perf_counter()
 res = replay_recording(p, ReplayOptions(rrd_path=rrd, summary_json_path=rrd.with_suffix(".json")))
 dt = time.perf_counter() - t0
-print(json.dumps({"seconds": dt, "messages": res.summary["input"]["messages"],
+print(json.dumps({"seconds": dt, "messages": res.summary.input.messages,
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 

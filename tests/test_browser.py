@@ -194,7 +194,7 @@ def test_demo_recording_renders(chromium_page, tmp_path_factory):
     """`toolkit view --web` on the demo's .rrd (``recordings/demo.rrd``, or a short demo made here)."""
     demo = REPO / "recordings" / "demo.rrd"
     if not demo.exists():
-        from toolkit.replay import run_demo
+        from toolkit.demo import run_demo
 
         out = tmp_path_factory.mktemp("demo")
         assert run_demo(out_dir=out, duration_s=3000.0, progress=False) == 0

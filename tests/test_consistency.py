@@ -276,8 +276,8 @@ def test_filter_summary_without_truth_and_with_caller_nees():
         nis_dof=np.array([0, 2, 2]),
         rejected=np.array([[True, False, False]]),
     )
-    assert math.isnan(m["rms_error_deg"]["roll"]) and math.isnan(m["within_1sigma"]["yaw"])
-    assert m["sigma_deg"]["pitch"] == pytest.approx(0.01)
-    assert m["nees_mean"] == 6.0 and m["nees_dof"] == 6
-    assert m["nis_mean"] == 3.0 and m["nis_dof_mean"] == 2.0
-    assert m["rejected_measurements"] == 1
+    assert math.isnan(m.rms_error_deg["roll"]) and math.isnan(m.within_1sigma["yaw"])
+    assert m.sigma_deg["pitch"] == pytest.approx(0.01)
+    assert m.nees_mean == 6.0 and m.nees_dof == 6
+    assert m.nis_mean == 3.0 and m.nis_dof_mean == 2.0
+    assert m.rejected_measurements == 1

@@ -115,5 +115,5 @@ def test_full_trial_replay_bias_and_attitude(tmp_path):
         t = o.t_ns * 1e-9
         b = o.bias_B_rad_s[t > 160.0] / DEG
         assert np.all(np.abs(b - REST_BIAS_DEG_S) < 0.1), name
-        rms = r.summary["filters"][name]["rms_error_deg"]
+        rms = r.summary.filters[name].stats.rms_error_deg
         assert max(rms.values()) < 1.0, (name, rms)

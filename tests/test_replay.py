@@ -10,15 +10,12 @@ import polars as pl
 import pytest
 
 from toolkit import DEG
+from toolkit.analysis.evaluation import evaluate_filter
 from toolkit.config import filter_config, load_scenario
+from toolkit.estimators.filters import run_filters
 from toolkit.flight import simulate_recording
-from toolkit.replay import (
-    ReplayOptions,
-    evaluate_filter,
-    filter_inputs_from_channels,
-    replay_recording,
-    run_filters,
-)
+from toolkit.inputs import filter_inputs_from_channels
+from toolkit.replay import ReplayOptions, replay_recording
 from toolkit.telemetry import schema
 from toolkit.telemetry.reader import read_recording
 from toolkit.telemetry.writer import write_recording

@@ -280,8 +280,8 @@ class FilterConfig:
         if abs(k - round(k)) > 1e-6 or round(k) < 1:
             lo, hi = max(1, math.floor(k)) * ts, max(1, math.ceil(k)) * ts
             raise ConfigError(
-                f"filter settings: t_update_s = {self.t_update_s:g} s must be a whole "
-                f"multiple of the attitude-sensor period {ts:g} s (e.g. {lo:g} or {hi:g})"
+                f"filter settings: t_update_s must be a whole multiple of the attitude-sensor "
+                f"period {ts:g} s, got {self.t_update_s:g} s (e.g. {lo:g} or {hi:g})"
             )
         return self
 
@@ -509,7 +509,9 @@ def _check_scenario(s: Scenario, where: str) -> None:
     try:
         filter_config(s)  # every filter setting, the T_up grid rule included, checked once
     except ConfigError as exc:
-        raise ConfigError(f"{where}: [estimator] {exc}") from None
+        raise ConfigError(
+            f"{where}: [estimator].{str(exc).removeprefix('filter settings: ')}"
+        ) from None
     if s.sun.model == "ephemeris":
         from datetime import datetime
 

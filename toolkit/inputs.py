@@ -7,13 +7,18 @@ here looks at truth.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from toolkit import rotations as rot
-from toolkit.errors import InputError
+from toolkit.config import FilterConfig, filter_config, scenario_from_toml
+from toolkit.errors import ConfigError, InputError
 from toolkit.estimators.types import FilterInputs
 from toolkit.telemetry import schema
 from toolkit.telemetry.schema import ChannelData
@@ -98,3 +103,64 @@ def filter_inputs_from_channels(
         meas_C_LI=c_li[ok],
         init_C_LI=init,
     )
+
+
+def filter_settings(
+    data: Any,
+    path: Path,
+    inputs: FilterInputs,
+    *,
+    t_update_s: float | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    notes: list[str] | None = None,
+) -> FilterConfig:
+    """The filter settings of a replay: the recording's, with the user's overrides, checked
+    against the data (the T_up grid rule on the data's sensor period, a T_up no longer than
+    the record, the gyro period of the data).
+
+    ``data`` is the reader's RecordingData (``filter_config``, ``scenario_toml``).
+    """
+    notes = notes if notes is not None else []
+    cfg = getattr(data, "filter_config", None)
+    if cfg is None and data.scenario_toml:
+        cfg = filter_config(scenario_from_toml(data.scenario_toml, f"{path} (scenario metadata)"))
+    if cfg is None:
+        raise InputError(
+            f"{path}: no filter settings (metadata record 'toolkit.filter' or a scenario); "
+            "import the data with `toolkit import --mapping ...` so the recording carries them"
+        )
+    over = dict(overrides or {})
+    if t_update_s is not None:
+        t_up = float(t_update_s)
+        if not (math.isfinite(t_up) and t_up > 0):
+            raise ConfigError(f"--t-update must be a positive number of seconds, got {t_update_s}")
+        span_s = (
+            float(inputs.meas_t_ns[-1] - inputs.meas_t_ns[0]) * 1e-9
+            if len(inputs.meas_t_ns)
+            else 0.0
+        )
+        if t_up > span_s:
+            raise ConfigError(
+                f"--t-update {t_up:g}: longer than the attitude-sensor record in {path} "
+                f"({span_s:g} s), so no correction would ever be made"
+            )
+        over["t_update_s"] = t_up
+    if len(inputs.gyro_t_ns) > 1:
+        dt = float(np.median(np.diff(inputs.gyro_t_ns))) * 1e-9
+        if abs(dt - cfg.t_gyro_s) > 1e-6 * cfg.t_gyro_s + 1e-9:
+            notes.append(
+                f"gyro period in the data is {dt:g} s, the recorded filter settings say "
+                f"{cfg.t_gyro_s:g} s: the data's period is used"
+            )
+            over.setdefault("t_gyro_s", dt)
+    try:
+        if over:
+            cfg = dataclasses.replace(cfg, **over)
+        if len(inputs.meas_t_ns) > 1 and t_update_s is not None:
+            cfg.on_sensor_grid(float(np.median(np.diff(inputs.meas_t_ns))) * 1e-9)
+    except TypeError as exc:
+        raise ConfigError(f"filter settings: {exc}") from None
+    except ConfigError as exc:
+        flag = f"--t-update {t_update_s:g}: " if t_update_s is not None else ""
+        raise ConfigError(f"{flag}{path}: {str(exc).removeprefix('filter settings: ')}") from None
+    return cfg

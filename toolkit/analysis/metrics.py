@@ -14,12 +14,13 @@ Inputs are arrays in SI (rad, rad/s, s); outputs in the unit their key names.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from toolkit import DEG
+from toolkit import AXES, DEG
 from toolkit.analysis.consistency import nees as _nees
 from toolkit.analysis.consistency import (
     rms,
@@ -27,9 +28,9 @@ from toolkit.analysis.consistency import (
     transient_time,
     within_fraction,
 )
+from toolkit.analysis.summary import Axes3, FilterStats
 
 F64 = NDArray[np.float64]
-AXES: tuple[str, str, str] = ("roll", "pitch", "yaw")
 
 __all__ = [
     "AXES",
@@ -43,9 +44,8 @@ __all__ = [
 ]
 
 
-def _axes(v: ArrayLike) -> dict[str, float]:
-    a = np.asarray(v, dtype=np.float64).ravel()
-    return {ax: float(a[i]) for i, ax in enumerate(AXES)}
+def _axes(v: ArrayLike) -> Axes3:
+    return Axes3.of(np.asarray(v, dtype=np.float64).ravel()[:3])
 
 
 def filter_summary(
@@ -57,8 +57,8 @@ def filter_summary(
     nis: ArrayLike | None = None,
     nis_dof: ArrayLike | None = None,
     rejected: ArrayLike | None = None,
-) -> dict[str, Any]:
-    """One filter's summary numbers from samples already restricted to the window.
+) -> FilterStats:
+    """One filter's statistics from samples already restricted to the window.
 
     err_att_rad (n, 3) attitude error roll/pitch/yaw (rad) or None when there is
     no truth; sigma_att_rad (n, 3) the reported 1 sigma at the same samples;
@@ -68,49 +68,51 @@ def filter_summary(
     where no correction); ``rejected`` (M, 3) the gate's rejections (counted
     over whatever the caller passes, normally the whole run).
 
-    Keys: ``rms_error_deg``, ``sigma_deg`` (RMS of the reported sigma),
-    ``within_1sigma``, ``within_3sigma`` (fractions) each ``{"roll", "pitch",
-    "yaw"}`` (NaN without truth); ``nees_mean``, ``nees_dof``, ``nis_mean``
-    (mean NIS over corrections), ``nis_dof_mean`` (its expectation),
-    ``rejected_measurements`` (axis-measurements), ``samples``.
+    Per axis (NaN without truth): ``rms_error_deg``, ``sigma_deg`` (RMS of the reported
+    sigma), ``within_1sigma``, ``within_3sigma`` (fractions); ``nees_mean`` against
+    ``nees_dof``, ``nis_mean`` (mean NIS over corrections), ``nis_dof_mean`` (its
+    expectation), ``rejected_measurements`` (axis-measurements), ``samples``.
     """
     s = np.asarray(sigma_att_rad, dtype=np.float64).reshape(-1, 3)
-    nan3 = {ax: float("nan") for ax in AXES}
-    out: dict[str, Any] = {
-        "rms_error_deg": dict(nan3),
-        "sigma_deg": _axes(np.asarray(rms(s, axis=0)) / DEG) if len(s) else dict(nan3),
-        "within_1sigma": dict(nan3),
-        "within_3sigma": dict(nan3),
-        "nees_mean": float("nan"),
-        "nees_dof": nees_dof,
-        "nis_mean": float("nan"),
-        "nis_dof_mean": float("nan"),
-        "rejected_measurements": 0,
-        "samples": int(len(s)),
-    }
+    nan3 = Axes3(math.nan, math.nan, math.nan)
+    rms_err = within1 = within3 = nan3
+    sigma = _axes(np.asarray(rms(s, axis=0)) / DEG) if len(s) else nan3
+    nees_mean = nis_mean = nis_dof_mean = math.nan
+    rejected_n = 0
     if err_att_rad is not None and len(s):
         e = np.asarray(err_att_rad, dtype=np.float64).reshape(-1, 3)
-        out["rms_error_deg"] = _axes(np.asarray(rms(e, axis=0)) / DEG)
-        out["within_1sigma"] = _axes(within_fraction(e, s, 1.0))
-        out["within_3sigma"] = _axes(within_fraction(e, s, 3.0))
+        rms_err = _axes(np.asarray(rms(e, axis=0)) / DEG)
+        within1 = _axes(within_fraction(e, s, 1.0))
+        within3 = _axes(within_fraction(e, s, 3.0))
         if nees is None:
             nees = _nees(e, np.einsum("ni,ij->nij", s * s, np.eye(3)))
-            out["nees_dof"] = 3
+            nees_dof = 3
     if nees is not None:
         v = np.asarray(nees, dtype=np.float64)
         v = v[np.isfinite(v)]
         if v.size:
-            out["nees_mean"] = float(v.mean())
+            nees_mean = float(v.mean())
     if nis is not None:
         v = np.asarray(nis, dtype=np.float64)
         ok = np.isfinite(v)
         if ok.any():
-            out["nis_mean"] = float(v[ok].mean())
+            nis_mean = float(v[ok].mean())
             if nis_dof is not None:
-                out["nis_dof_mean"] = float(np.asarray(nis_dof, dtype=np.float64)[ok].mean())
+                nis_dof_mean = float(np.asarray(nis_dof, dtype=np.float64)[ok].mean())
     if rejected is not None:
-        out["rejected_measurements"] = int(np.count_nonzero(np.asarray(rejected, dtype=bool)))
-    return out
+        rejected_n = int(np.count_nonzero(np.asarray(rejected, dtype=bool)))
+    return FilterStats(
+        rms_error_deg=rms_err,
+        sigma_deg=sigma,
+        within_1sigma=within1,
+        within_3sigma=within3,
+        nees_mean=nees_mean,
+        nees_dof=nees_dof,
+        nis_mean=nis_mean,
+        nis_dof_mean=nis_dof_mean,
+        rejected_measurements=rejected_n,
+        samples=len(s),
+    )
 
 
 def summary_metrics(
@@ -156,7 +158,7 @@ def summary_metrics(
     if meas_t_s is not None:
         tm = np.asarray(meas_t_s, dtype=np.float64)
         mm = (tm >= t0) & (tm <= t1)
-    out = filter_summary(
+    stats = filter_summary(
         err_att_rad=e[m],
         sigma_att_rad=s[m],
         nees=ne,
@@ -165,6 +167,7 @@ def summary_metrics(
         nis_dof=None if nis_dof is None or mm is None else np.asarray(nis_dof)[mm],
         rejected=rejected,
     )
+    out = stats.to_dict()
     out["window_s"] = [float(t0), float(t1)]
     out["steady_state"] = steady
     return out

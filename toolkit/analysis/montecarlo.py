@@ -26,9 +26,9 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from toolkit import atomic
+from toolkit import AXES, atomic
 from toolkit.analysis.consistency import steady_state_window
-from toolkit.analysis.metrics import AXES, filter_summary, transient_times
+from toolkit.analysis.metrics import filter_summary, transient_times
 from toolkit.config import Scenario
 from toolkit.errors import ConfigError, ToolkitError
 
@@ -177,12 +177,13 @@ def _rows(
         )
         tr = transient_times(t_s - t_s[0], err[f], sigma[f])
         row: dict[str, Any] = {"run": i, "filter": f, **draws}
+        sd = s.to_dict()
         for k in ("rms_error_deg", "sigma_deg", "within_1sigma", "within_3sigma"):
-            row.update(_flatten(k, s[k]))
+            row.update(_flatten(k, sd[k]))
         row.update(
             {f"transient_s_{ax}": (math.nan if v is None else float(v)) for ax, v in tr.items()}
         )
-        row["nees_mean"] = s["nees_mean"]
+        row["nees_mean"] = s.nees_mean
         nis = ex.get("nis")
         if nis is not None:  # NIS over the window only
             tm = ex["meas_t_s"]
@@ -190,7 +191,7 @@ def _rows(
             row["nis_mean"] = float(v.mean()) if v.size else math.nan
         else:
             row["nis_mean"] = math.nan
-        row["rejected_measurements"] = s["rejected_measurements"]
+        row["rejected_measurements"] = s.rejected_measurements
         row["window_t0_s"] = float(t0)
         row["steady_state"] = steady
         rows.append(row)
