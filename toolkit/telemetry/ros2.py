@@ -30,13 +30,13 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from toolkit.errors import InputError
-from toolkit.telemetry.importer import (
-    ImportMapping,
+from toolkit.telemetry.import_channels import (
     ImportResult,
     base_metadata,
     build_channels,
     rates_to_increments,
 )
+from toolkit.telemetry.import_mapping import ImportMapping
 
 IMU = "sensor_msgs/msg/Imu"
 QUAT_STAMPED = "geometry_msgs/msg/QuaternionStamped"

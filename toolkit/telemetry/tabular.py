@@ -1,6 +1,6 @@
 """CSV and Parquet tables -> toolkit recording channels, driven by a mapping file.
 
-The mapping's keys are documented in :mod:`toolkit.telemetry.importer`. The table
+The mapping's keys are documented in :mod:`toolkit.telemetry.import_mapping`. The table
 is read with polars; only the mapped columns are used. Problems are reported:
 
 - a missing or non-numeric column, a NaN or decreasing time: :class:`InputError`
@@ -22,13 +22,13 @@ import polars as pl
 from toolkit import DEG
 from toolkit.errors import InputError
 from toolkit.rotations import dcm_to_quat, euler321_to_dcm, quat_conjugate
-from toolkit.telemetry.importer import (
-    ImportMapping,
+from toolkit.telemetry.import_channels import (
     ImportResult,
     base_metadata,
     build_channels,
     rates_to_increments,
 )
+from toolkit.telemetry.import_mapping import ImportMapping
 
 _TIME_SCALE_NS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0}
 
