@@ -22,6 +22,7 @@ RATES_HZ = {
     S.TRUTH.topic: 1.0,
     S.ONBOARD.topic: 2.0,
     S.ACTUATORS.topic: 2.0,
+    S.STAR_TRACKER.topic: 1.0,
 }
 
 

@@ -222,3 +222,24 @@ def lvlh_dcm(r_I: ArrayLike, v_I: ArrayLike) -> Array:
     x = np.cross(y, z)
     # rows of C_LI are the L axes in I components
     return np.stack([x, y, z], axis=-2)
+
+
+def mrp_to_quat(p: ArrayLike) -> Array:
+    """Scalar-last quaternion of modified Rodrigues parameters ``p = e tan(theta/4)``; (..., 3) -> (..., 4).
+
+    ``q = [2 p, 1 - |p|^2] / (1 + |p|^2)``, so the MRP of ``C_BI`` (Basilisk's ``sigma_BN``,
+    Schaub & Junkins sec. 3.7) gives ``q_BI``; both the set and its shadow ``-p/|p|^2`` map to
+    the same rotation.
+    """
+    p = np.asarray(p, dtype=float)
+    s = np.sum(p * p, axis=-1, keepdims=True)
+    return np.concatenate([2.0 * p, 1.0 - s], axis=-1) / (1.0 + s)
+
+
+def quat_to_mrp(q: ArrayLike) -> Array:
+    """MRPs ``v / (1 + w)`` of a scalar-last quaternion, the short set (``|p| <= 1``); (..., 4) -> (..., 3)."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    # q and -q are one rotation: w >= 0 picks the set with |p| <= 1 (no division by ~0)
+    q = np.where(q[..., 3:4] < 0.0, -q, q)
+    return q[..., :3] / (1.0 + q[..., 3:4])

@@ -184,8 +184,27 @@ ACTUATORS = ChannelSpec(
     doc="PID control torque (eq. 37) and wheel momentum.",
 )
 
-#: toolkit channels in recording order
-CHANNELS: tuple[ChannelSpec, ...] = (GYRO, HORIZON, SUN, NAVIGATION, TRUTH, ONBOARD, ACTUATORS)
+STAR_TRACKER = ChannelSpec(
+    topic="/sensors/star_tracker",
+    message="StarTracker",
+    fields=_quat("q_BI", "B rel. I", "measured attitude quaternion q_BI (star tracker)"),
+    rate="the source's star-tracker rate (imports)",
+    doc="Star tracker: attitude of B relative to ECI, scalar-last, with white body-axis noise sigma_n.",
+    required_for_replay=False,
+)
+
+#: toolkit channels in recording order (new channels are appended: the field numbers and the
+#: order of the existing messages stay as they were)
+CHANNELS: tuple[ChannelSpec, ...] = (
+    GYRO,
+    HORIZON,
+    SUN,
+    NAVIGATION,
+    TRUTH,
+    ONBOARD,
+    ACTUATORS,
+    STAR_TRACKER,
+)
 BY_TOPIC: dict[str, ChannelSpec] = {c.topic: c for c in CHANNELS}
 BY_MESSAGE: dict[str, ChannelSpec] = {c.full_name: c for c in CHANNELS}
 
