@@ -274,7 +274,12 @@ def test_truncated_messages_are_dropped_and_reported(tmp_path):
     res, _ = import_file(path, mapping=mapping_file(tmp_path), seed=0)
     assert res.exit_code == 3
     assert any("5 messages could not be decoded" in line for line in res.report)
-    assert len(res.channels[GYRO.topic]) == 500 - 5 - 1
+    # 495 decodable samples give 494 spacings; the 5 two-period spacings left by the lost
+    # messages get no increment: holes the filters bridge, not increments across them
+    gyro = res.channels[GYRO.topic]
+    assert len(gyro) == 500 - 5 - 1 - 5
+    period = np.median(np.diff(gyro.t_ns))
+    assert int(np.sum(np.diff(gyro.t_ns) > 1.5 * period)) == 5
 
 
 def test_cdr_decoders_reject_bad_payloads():

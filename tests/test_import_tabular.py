@@ -322,12 +322,29 @@ def test_repeated_stamp_and_nan_gyro_are_dropped_and_reported_as_damage(tmp_path
     assert any("1 rows repeat" in line for line in res.report)
     assert any("gyro: 3 rows with NaN (first at row 200)" in line for line in res.report)
     gyro = res.channels[GYRO.topic]
-    assert len(gyro) == 500 - 1 - 1 - 3
+    # trapezoid: the 3 NaN rows take the 4 increments that use them, the dropped repeat
+    # leaves a 2-period spacing with no increment; each hole stays a hole (the filters
+    # bridge it with growing sigma) instead of one increment across it
+    assert len(gyro) == 500 - 1 - 1 - 1 - 4
     assert np.all(np.diff(gyro.t_ns) > 0) and np.all(np.isfinite(gyro.values))
-    # the gap is spanned: the total angle still matches the reference rotation
-    # (about the fixed AXIS by a T + b T^2 / 2, exact for the trapezoid rule)
-    total = gyro.values.sum(axis=0) - BIAS_DEG_S * DEG * t[-1]
-    np.testing.assert_allclose(total, (0.3 * t[-1] + 0.002 * t[-1] ** 2) * AXIS, atol=1e-9)
+    period = np.median(np.diff(gyro.t_ns))
+    long = np.flatnonzero(np.diff(gyro.t_ns) > 1.5 * period)
+    t_ns = np.round((t - t[0]) * 1e9).astype(np.int64)
+    assert [(gyro.t_ns[i], gyro.t_ns[i + 1]) for i in long] == [
+        (t_ns[100], t_ns[103]),
+        (t_ns[199], t_ns[204]),
+    ]
+
+    # outside the holes the increments are exact: total angle = the reference rotation minus
+    # what the rotation did during the holes (about the fixed AXIS by a T + b T^2 / 2)
+    def angle(tt):
+        return 0.3 * tt + 0.002 * tt**2
+
+    # (an increment covers the period that ends at its time stamp)
+    holes = [(t[100], t[102]), (t[199], t[203])]
+    missing = sum(angle(b) - angle(a) for a, b in holes)
+    total = gyro.values.sum(axis=0) - BIAS_DEG_S * DEG * (t[-1] - sum(b - a for a, b in holes))
+    np.testing.assert_allclose(total, (angle(t[-1]) - missing) * AXIS, atol=1e-9)
 
 
 def test_table_without_mapping_and_unknown_builtin(tmp_path):

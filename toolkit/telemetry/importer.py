@@ -25,7 +25,6 @@ from toolkit.telemetry.import_channels import (
 )
 from toolkit.telemetry.import_mapping import BUILTIN_MAPPINGS, load_mapping, parse_mapping
 from toolkit.telemetry.ros2 import convert_ros2, mcap_schema_encodings
-from toolkit.telemetry.schema import TRUTH
 from toolkit.telemetry.tabular import convert_table
 from toolkit.telemetry.writer import write_recording
 
@@ -116,18 +115,13 @@ def run_import(input: Path, output: Path, *, mapping: Path | None, seed: int) ->
 
 def write_result(res: ImportResult, output: Path) -> Any:
     """Write an :class:`ImportResult` with the toolkit writer (atomic)."""
-    truth = res.channels.get(TRUTH.topic)
-    pose_t = pose_q = None
-    if truth is not None and len(truth):
-        # the fixed reference frame is L, so the truth q_BI is also q_BL for the pose channel
-        pose_t, pose_q = truth.t_ns, truth.cols("q_BI_x", "q_BI_y", "q_BI_z", "q_BI_w")
     return write_recording(
         output,
         res.channels,
         filter_config=res.filter_config,
         metadata=res.metadata,
-        pose_t_ns=pose_t,
-        pose_q_BL=pose_q,
+        pose_t_ns=res.pose_t_ns,
+        pose_q_BL=res.pose_q_BL,
     )
 
 

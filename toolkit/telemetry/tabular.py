@@ -6,8 +6,10 @@ is read with polars; only the mapped columns are used. Problems are reported:
 - a missing or non-numeric column, a NaN or decreasing time: :class:`InputError`
   naming the file and the column (and listing the table's columns);
 - repeated time stamps: the later rows are dropped (reported; exit code 3);
-- NaN gyro rows: dropped; rate samples on both sides of the gap are integrated
-  over the whole gap, increments are lost (reported; exit code 3);
+- NaN gyro rows: dropped, and the increments they touch are left out, so the
+  gyro channel has a gap that the filters bridge (reported; exit code 3);
+- gyro samples at or beyond ``[gyro].range_rad_s``: saturated, dropped the same
+  way and counted (reported; not damage: the sensor, not the file, lost them);
 - NaN reference rows (e.g. cameras lost the markers): no attitude-sensor sample
   and no truth there (reported; not damage).
 """
@@ -21,14 +23,19 @@ import polars as pl
 
 from toolkit import DEG
 from toolkit.errors import InputError
-from toolkit.rotations import dcm_to_quat, euler321_to_dcm, quat_conjugate
+from toolkit.rotations import dcm_to_quat, euler321_to_dcm, mrp_to_quat, quat_conjugate
 from toolkit.telemetry.import_channels import (
+    I64,
+    MD_GYRO_RANGE,
     ImportResult,
+    Streams,
     base_metadata,
     build_channels,
-    rates_to_increments,
+    gyro_increments,
+    saturated_increments,
 )
-from toolkit.telemetry.import_mapping import ImportMapping
+from toolkit.telemetry.import_mapping import ImportMapping, TimeMap
+from toolkit.telemetry.timescales import gps_minus_utc_s, gps_to_unix_ns, parse_utc
 
 _TIME_SCALE_NS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0}
 
@@ -64,6 +71,49 @@ def _columns(df: pl.DataFrame, names: tuple[str, ...], path: Path, key: str) -> 
     return out
 
 
+def _time(df: pl.DataFrame, tm: TimeMap, path: Path) -> tuple[np.ndarray, I64, int | None, str]:
+    """(time column as float, int64 ns after the first row, UTC epoch of the first row or None, note)."""
+    tcol = _columns(df, (tm.column,), path, "[time].column")[:, 0]
+    bad = np.flatnonzero(~np.isfinite(tcol))
+    if bad.size:
+        raise InputError(
+            f"{path}: time column '{tm.column}' is empty or NaN at row {bad[0]} "
+            f"({bad.size} rows); fix or remove those rows"
+        )
+    scale = _TIME_SCALE_NS[tm.unit]
+    if tm.unit == "ns" and df.get_column(tm.column).dtype.is_integer():
+        raw = df.get_column(tm.column).cast(pl.Int64).to_numpy()
+        first_ns = int(raw[0])
+        t_ns = raw - raw[0]  # exact integer arithmetic for integer nanoseconds
+    else:
+        first_ns = int(round(float(tcol[0]) * scale))
+        t_ns = np.round((tcol - tcol[0]) * scale).astype(np.int64)
+    note = ""
+    if tm.scale == "unix":
+        epoch = first_ns
+    elif tm.scale == "gps":
+        epoch = int(gps_to_unix_ns(first_ns))
+        leaps = gps_minus_utc_s(np.array([first_ns, first_ns + int(t_ns.max())]))
+        note = f"GPS time, GPS - UTC = {int(leaps[0])} s at the start"
+        if leaps[1] != leaps[0]:
+            note += (
+                f"; a leap second falls inside the data (GPS - UTC {int(leaps[0])} -> "
+                f"{int(leaps[1])} s): sample times stay continuous (elapsed GPS time), so UTC "
+                "after the leap is log time minus 1 s"
+            )
+    elif tm.epoch_utc:
+        epoch = parse_utc(tm.epoch_utc) + first_ns
+    else:
+        epoch = None
+    return tcol, t_ns, epoch, note
+
+
+def _scaled(
+    df: pl.DataFrame, names: tuple[str, ...], idx: np.ndarray, path: Path, key: str, scale: float
+) -> np.ndarray:
+    return _columns(df, names, path, key)[idx] * scale
+
+
 def convert_table(
     path: Path, mapping: ImportMapping, *, fmt: str, rng: np.random.Generator, seed: int
 ) -> ImportResult:
@@ -78,19 +128,8 @@ def convert_table(
     if rows_in < 2:
         raise InputError(f"{path}: the table has {rows_in} rows; at least two are needed")
 
-    # --- time: int64 ns relative to the first row
-    tcol = _columns(df, (tm.column,), path, "[time].column")[:, 0]
-    bad = np.flatnonzero(~np.isfinite(tcol))
-    if bad.size:
-        raise InputError(
-            f"{path}: time column '{tm.column}' is empty or NaN at row {bad[0]} "
-            f"({bad.size} rows); fix or remove those rows"
-        )
-    if tm.unit == "ns" and df.get_column(tm.column).dtype.is_integer():
-        raw = df.get_column(tm.column).cast(pl.Int64).to_numpy()
-        t_ns = raw - raw[0]  # exact integer arithmetic for integer nanoseconds
-    else:
-        t_ns = np.round((tcol - tcol[0]) * _TIME_SCALE_NS[tm.unit]).astype(np.int64)
+    # --- time: int64 ns relative to the first row, and the first row's UTC time
+    tcol, t_ns, epoch_ns, time_note = _time(df, tm, path)
     d = np.diff(t_ns)
     dec = np.flatnonzero(d < 0)
     if dec.size:
@@ -106,26 +145,19 @@ def convert_table(
         damaged = True
     idx = np.flatnonzero(keep)
     t_ns = t_ns[idx]
+    if time_note:
+        report.append(f"time: {time_note}")
 
     # --- gyro
     g = _columns(df, gm.columns, path, "[gyro].columns")[idx]
-    scale = DEG if gm.unit in ("deg/s", "deg") else 1.0
-    g = g * scale
-    gok = np.all(np.isfinite(g), axis=1)
-    if not gok.all():
-        n = int((~gok).sum())
-        first = int(idx[np.flatnonzero(~gok)[0]])
-        what = (
-            "rates integrated across the gaps"
-            if gm.unit.endswith("/s")
-            else "their increments are lost"
-        )
-        report.append(f"gyro: {n} rows with NaN (first at row {first}) dropped; {what}")
-        damaged = True
+    g = g * (DEG if gm.unit in ("deg/s", "deg") else 1.0)
+    rng_desc = (
+        f"range +-{gm.range_rad_s:g} rad/s per axis" if gm.range_rad_s > 0 else "no range given"
+    )
     if gm.unit.endswith("/s"):
-        if gok.sum() < 2:
+        gyro_t, inc, n_nan, n_sat = gyro_increments(t_ns, g, gm.integration, gm.range_rad_s)
+        if len(gyro_t) < 2:
             raise InputError(f"{path}: fewer than two valid gyro rows in {', '.join(gm.columns)}")
-        gyro_t, inc = rates_to_increments(t_ns[gok], g[gok], gm.integration)
         rule = (
             "trapezoid rule (w_{k-1} + w_k)/2 dt"
             if gm.integration == "trapezoid"
@@ -133,52 +165,137 @@ def convert_table(
         )
         gyro_desc = f"rates ({gm.unit}) integrated to angle increments with the {rule}"
     else:
-        gyro_t, inc = t_ns[gok], g[gok]
+        finite = np.all(np.isfinite(g), axis=1)
+        sat = np.zeros(len(g), dtype=bool)
+        sat[finite] = saturated_increments(t_ns[finite], g[finite], gm.range_rad_s)
+        ok = finite & ~sat
+        n_nan, n_sat = int((~finite).sum()), int(sat.sum())
+        gyro_t, inc = t_ns[ok], g[ok]
         gyro_desc = f"angle increments ({gm.unit}) as given"
-    report.append(f"gyro: {gyro_desc}")
+    if n_nan:
+        first = int(idx[np.flatnonzero(~np.all(np.isfinite(g), axis=1))[0]])
+        report.append(
+            f"gyro: {n_nan} rows with NaN (first at row {first}) dropped; the increments they "
+            "touch are left out (a gap the filters bridge, their sigma growing)"
+        )
+        damaged = True
+    if n_sat:
+        report.append(
+            f"gyro: {n_sat} samples at or beyond the range ({rng_desc}) are saturated: dropped, "
+            "the increments they touch are left out (a gap the filters bridge)"
+        )
+    report.append(f"gyro: {gyro_desc}; {rng_desc}")
 
-    # --- reference attitude (q_BI, scalar-last; I = the table's fixed reference frame)
+    # --- navigation (ECI)
+    nav_t = nav_r = nav_v = None
+    nav_src = ""
+    nm = mapping.navigation
+    if nm is not None and nm.position_columns:
+        r = _scaled(
+            df,
+            nm.position_columns,
+            idx,
+            path,
+            "[navigation].position_columns",
+            1e3 if nm.position_unit == "km" else 1.0,
+        )
+        v = _scaled(
+            df,
+            nm.velocity_columns,
+            idx,
+            path,
+            "[navigation].velocity_columns",
+            1e3 if nm.velocity_unit == "km/s" else 1.0,
+        )
+        ok = np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(v), axis=1)
+        nav_t, nav_r, nav_v = t_ns[ok], r[ok], v[ok]
+        nav_src = (
+            f"columns {', '.join(nm.position_columns)} ({nm.position_unit}) and "
+            f"{', '.join(nm.velocity_columns)} ({nm.velocity_unit}), ECI"
+        )
+
+    # --- reference attitude, the body relative to [reference].frame (scalar-last)
     ref_q = None
     ref = mapping.reference
+    rate = bias = None
     if ref is not None:
         if ref.quaternion_columns:
             q = _columns(df, ref.quaternion_columns, path, "[reference].quaternion_columns")[idx]
             if ref.quaternion_order == "wxyz":
                 q = np.roll(q, -1, axis=1)  # wxyz -> xyzw
-            if ref.quaternion_frame == "reference_rel_body":
-                q = quat_conjugate(q)
-            ref_q = q
+        elif ref.mrp_columns:
+            p = _columns(df, ref.mrp_columns, path, "[reference].mrp_columns")[idx]
+            q = mrp_to_quat(p)  # NaN rows stay NaN
         else:
             e = _columns(df, ref.euler_columns, path, "[reference].euler_columns")[idx]
             e = e * (DEG if ref.euler_unit == "deg" else 1.0)
             ok = np.all(np.isfinite(e), axis=1)
-            ref_q = np.full((len(e), 4), np.nan)
-            # C_BI = C_BL (L = I) from the 3-2-1 angles; its quaternion is q_BI
-            ref_q[ok] = dcm_to_quat(euler321_to_dcm(e[ok]))
+            q = np.full((len(e), 4), np.nan)
+            # C_BR from the 3-2-1 angles; its quaternion is the body relative to the frame
+            q[ok] = dcm_to_quat(euler321_to_dcm(e[ok]))
+        if ref.quaternion_frame == "reference_rel_body" and not ref.euler_columns:
+            q = quat_conjugate(q)
+        ref_q = q
+        tr = mapping.truth
+        if tr.rate_columns:
+            rate = _scaled(
+                df,
+                tr.rate_columns,
+                idx,
+                path,
+                "[truth].rate_columns",
+                DEG if tr.rate_unit == "deg/s" else 1.0,
+            )
+        if tr.gyro_bias_columns:
+            bscale = {"rad/s": 1.0, "deg/s": DEG, "deg/h": DEG / 3600.0}[tr.gyro_bias_unit]
+            bias = _scaled(df, tr.gyro_bias_columns, idx, path, "[truth].gyro_bias_columns", bscale)
 
-    s_t = s_e = None
+    # --- measured attitude data
+    s_t = s_v = None
     if att.source == "columns":
-        names = tuple(c for c in att.columns if c)
-        e = _columns(df, names, path, "[attitude_sensor].columns")[idx]
-        if len(names) == 2:
-            e = np.column_stack([e, np.full(len(e), np.nan)])
-        e = e * (DEG if att.unit == "deg" else 1.0)
-        ok = np.any(np.isfinite(e), axis=1)
-        s_t, s_e = t_ns[ok], e[ok]
+        if att.kind == "quaternion":
+            qs = _columns(df, att.quaternion_columns, path, "[attitude_sensor].quaternion_columns")[
+                idx
+            ]
+            if att.quaternion_order == "wxyz":
+                qs = np.roll(qs, -1, axis=1)  # wxyz -> xyzw
+            ok = np.all(np.isfinite(qs), axis=1)
+            s_t, s_v = t_ns[ok], qs[ok]
+        else:
+            names = tuple(c for c in att.columns if c)
+            e = _columns(df, names, path, "[attitude_sensor].columns")[idx]
+            if len(names) == 2:
+                e = np.column_stack([e, np.full(len(e), np.nan)])
+            e = e * (DEG if att.unit == "deg" else 1.0)
+            ok = np.any(np.isfinite(e), axis=1)
+            s_t, s_v = t_ns[ok], e[ok]
 
     md = base_metadata(path, fmt, mapping, seed)
     md["import.gyro"] = gyro_desc
-    channels, fc = build_channels(
+    if gm.range_rad_s > 0:
+        md[MD_GYRO_RANGE] = repr(gm.range_rad_s)
+    if n_sat:
+        md["import.gyro_saturated_samples"] = str(n_sat)
+    streams = Streams(
         gyro_t_ns=gyro_t,
         gyro_dtheta_B=inc,
         ref_t_ns=t_ns,
-        ref_q_BI=ref_q,
+        ref_q=ref_q,
+        ref_frame=ref.frame if ref is not None else "fixed",
+        truth_rate_B=rate,
+        truth_bias_B=bias,
         sensor_t_ns=s_t,
-        sensor_euler=s_e,
-        mapping=mapping,
-        rng=rng,
-        metadata=md,
-        report=report,
+        sensor_values=s_v,
+        sensor_kind=att.kind,
+        sensor_frame=att.sensor_frame,
+        nav_t_ns=nav_t,
+        nav_r_m=nav_r,
+        nav_v_m_s=nav_v,
+        nav_source=nav_src,
+        epoch_ns=epoch_ns,
+    )
+    channels, fc, pose_t, pose_q = build_channels(
+        streams, mapping=mapping, rng=rng, metadata=md, report=report
     )
     if report:
         md["import.report"] = "; ".join(report)
@@ -189,4 +306,7 @@ def convert_table(
         rows_in=rows_in,
         report=report,
         damaged=damaged,
+        epoch_ns=epoch_ns,
+        pose_t_ns=pose_t,
+        pose_q_BL=pose_q,
     )
