@@ -16,6 +16,7 @@ from mcap.writer import Writer
 from toolkit import NS_PER_S
 from toolkit.errors import InputError
 from toolkit.telemetry import schema as S
+from toolkit.telemetry import validate as V
 from toolkit.telemetry.reader import read_recording
 from toolkit.telemetry.writer import write_recording
 
@@ -123,8 +124,7 @@ def test_impossible_values_dropped(tmp_path):
     truth[7, 3] = 1.01  # norm off by 1e-2
     truth[8, 3] = 1.0005  # within 1e-3: kept
     g = np.full((n * 10, 3), 1e-4)
-    g[17] = [0.5, 0.9, 0.0]  # 1.03 rad in 0.1 s -> 10.3 rad/s
-    g[18] = [0.5, 0.8, 0.0]  # 9.4 rad/s: possible
+    g[17] = [0.5, 0.9, 0.0]  # 9 rad/s on y (10.3 rad/s in norm): data, with no range stated
     chans = {
         S.HORIZON.topic: S.ChannelData(S.HORIZON, t, hz),
         S.TRUTH.topic: S.ChannelData(S.TRUTH, t, truth),
@@ -135,9 +135,45 @@ def test_impossible_values_dropped(tmp_path):
     dr = d.report.dropped_per_topic
     assert dr[S.HORIZON.topic] == {"impossible": 2}
     assert dr[S.TRUTH.topic] == {"impossible": 1}
-    assert dr[S.GYRO.topic] == {"impossible": 1}
-    assert len(d.channels[S.GYRO.topic]) == n * 10 - 1
-    assert sum("impossible values" in s for s in d.report.issues) == 3
+    assert S.GYRO.topic not in dr  # no hard-coded rate limit: a fast rotation is not refused
+    assert len(d.channels[S.GYRO.topic]) == n * 10
+    assert sum("impossible values" in s for s in d.report.issues) == 2
+
+
+@pytest.mark.parametrize("record", ["toolkit.user", "toolkit.scenario"])
+def test_gyro_range_from_the_metadata_drops_saturated_increments(tmp_path, record):
+    """Increments at or beyond the stated range (per axis, over their own period) are saturated:
+    dropped, counted, not damage; below it they are kept, however fast."""
+    n = 200
+    g = np.full((n, 3), 1e-4)
+    g[17] = [0.5, 0.9, 0.0]  # 9 rad/s on y: at the range -> saturated
+    g[18] = [0.5, -0.8999, 0.0]  # 8.999 rad/s: kept
+    g[40] = [0.0, 0.0, -1.2]  # 12 rad/s: beyond
+    t = (np.arange(n) + 1) * T
+    t[100:] += 5 * T  # a gap: the first increment after it still uses one nominal period
+    g[100] = [0.0, 0.95, 0.0]
+    key = "import.gyro_range_rad_s" if record == "toolkit.user" else "gyro.range_rad_s"
+    assert V.gyro_range_from_metadata({record: {key: "9.0"}}) == 9.0
+    d = V.clean_channel(
+        S.ChannelData(S.GYRO, t, g),
+        t_gyro_s=None,
+        dropped=(dr := {}),
+        issues=(issues := []),
+        gyro_range_rad_s=V.gyro_range_from_metadata({record: {key: "9.0"}}),
+    )[0]
+    assert dr == {"saturated": 3}
+    assert len(d) == n - 3 and not np.isin(t[[17, 40, 100]], d.t_ns).any()
+    assert any("3 saturated increments" in s and "+-9 rad/s" in s for s in issues)
+    # through a file: the import's metadata record carries the range to the reader
+    if record == "toolkit.user":
+        write_recording(
+            tmp_path / "r.mcap", {S.GYRO.topic: S.ChannelData(S.GYRO, t, g)}, metadata={key: "9.0"}
+        )
+        rd = read_recording(tmp_path / "r.mcap")
+        assert rd.report.dropped_per_topic[S.GYRO.topic] == {"saturated": 3}
+        assert not rd.report.damaged  # the sensor lost them, not the file
+    assert V.gyro_range_from_metadata({"toolkit.user": {"import.gyro_range_rad_s": "x"}}) is None
+    assert V.gyro_range_from_metadata({}) is None
 
 
 def test_gyro_in_degrees_warns(tmp_path):

@@ -895,6 +895,7 @@ def _finish(r: _Reader, validate: bool) -> RecordingData:
         except (InputError, ConfigError) as exc:
             rep.issues.append(f"{exc}; filter settings not restored")
     t_gyro_s = fc.t_gyro_s if fc is not None else None
+    gyro_range = V.gyro_range_from_metadata(md)  # None: no range stated, nothing saturates
 
     channels: dict[str, ChannelData] = {}
     events: list[Event] = []
@@ -924,7 +925,13 @@ def _finish(r: _Reader, validate: bool) -> RecordingData:
         v = np.concatenate(acc.v) if acc.v else np.zeros((0, len(spec.fields)))
         cd = ChannelData(spec, t, v)
         if validate:
-            cd, gaps = V.clean_channel(cd, t_gyro_s=t_gyro_s, dropped=dropped, issues=rep.issues)
+            cd, gaps = V.clean_channel(
+                cd,
+                t_gyro_s=t_gyro_s,
+                dropped=dropped,
+                issues=rep.issues,
+                gyro_range_rad_s=gyro_range,
+            )
             if gaps:
                 rep.gaps[topic] = gaps
         channels[topic] = cd

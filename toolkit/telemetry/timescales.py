@@ -82,12 +82,12 @@ def format_utc(unix_ns: int) -> str:
 def gps_minus_utc_s(gps_ns: NDArray[np.int64] | int) -> NDArray[np.int64]:
     """GPS - UTC (whole s) at GPS times ``gps_ns`` (ns since the GPS epoch).
 
-    The step to ``n`` s happens at the GPS time of the UTC midnight ``U_n`` that follows
-    the leap second: ``U_n - GPS_EPOCH + n``. During an inserted second (23:59:60 UTC)
-    the old offset applies, so it maps to a repeated 23:59:59 in Unix time, as POSIX does.
+    The step to ``n`` s happens at the start of the inserted second 23:59:60 UTC, GPS time
+    ``U_n - GPS_EPOCH + n - 1`` with ``U_n`` the UTC midnight after it; the inserted second
+    so maps to a repeated 23:59:59 in Unix time, as POSIX clocks show it.
     """
     g = np.asarray(gps_ns, dtype=np.int64)
-    steps = np.array([(u - GPS_EPOCH_UNIX_S + n) * NS_PER_S for u, n in GPS_UTC_LEAPS])
+    steps = np.array([(u - GPS_EPOCH_UNIX_S + n - 1) * NS_PER_S for u, n in GPS_UTC_LEAPS])
     return np.searchsorted(steps, g, side="right").astype(np.int64)
 
 

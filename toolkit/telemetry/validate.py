@@ -5,8 +5,13 @@ cleaned arrays plus counts; every fix becomes one line in ``ReadReport.issues``:
 
 - rows with NaN/inf dropped (``nan``);
 - physically impossible rows dropped (``impossible``): Euler angle magnitude > pi
-  (pitch > pi/2), quaternion norm off by > 1e-3, gyro increment implying > 10 rad/s,
-  navigation with r = 0 or r parallel to v (no LVLH frame);
+  (pitch > pi/2), quaternion norm off by > 1e-3, navigation with r = 0 or r parallel
+  to v (no LVLH frame);
+- gyro increments implying a rate at or beyond the gyro's range on any axis dropped
+  (``saturated``), when the recording states the range (metadata
+  ``import.gyro_range_rad_s`` from an import, or the scenario's ``gyro.range_rad_s``;
+  :func:`gyro_range_from_metadata`); without a range no rate is refused (a fast real
+  motion is data, not damage). The hole is a gyro gap the filters bridge;
 - out-of-order timestamps sorted (stable; ``out_of_order_fixed`` counts rows that
   arrived earlier than an already seen time);
 - exact duplicates (same time, same values) dropped (``duplicate``); same time with
@@ -27,8 +32,11 @@ from toolkit import NS_PER_S
 from toolkit.telemetry import schema as S
 from toolkit.telemetry.schema import ChannelData
 
-#: gyro increments implying a body rate above this are impossible (rad/s)
-MAX_GYRO_RATE_RAD_S = 10.0
+#: where the gyro range (rad/s per axis) travels in a recording's metadata: (record, key)
+GYRO_RANGE_KEYS: tuple[tuple[str, str], ...] = (
+    ("toolkit.user", "import.gyro_range_rad_s"),
+    ("toolkit.scenario", "gyro.range_rad_s"),
+)
 #: tolerated |norm(q) - 1| of a logged quaternion
 QUAT_NORM_TOL = 1e-3
 #: a spacing above this many nominal periods is a gap
@@ -41,9 +49,50 @@ def _fmt_s(t_ns: int | float) -> str:
     return f"{t_ns / NS_PER_S:.3f} s"
 
 
-def impossible_rows(
-    spec: S.ChannelSpec, values: NDArray[np.float64], t_gyro_s: float | None
+def gyro_range_from_metadata(metadata: object) -> float | None:
+    """The gyro range (rad/s) a recording states, or None (no range: nothing is saturated).
+
+    ``metadata`` is the reader's {record name: {key: text}}; a value that is not a positive
+    number counts as no range.
+    """
+    if not isinstance(metadata, dict):
+        return None
+    for rec, key in GYRO_RANGE_KEYS:
+        text = metadata.get(rec, {}).get(key) if isinstance(metadata.get(rec), dict) else None
+        if text is None:
+            continue
+        try:
+            v = float(str(text))
+        except ValueError:
+            continue
+        if math.isfinite(v) and v > 0:
+            return v
+    return None
+
+
+def saturated_rows(
+    t_ns: NDArray[np.int64], values: NDArray[np.float64], range_rad_s: float | None
 ) -> NDArray[np.bool_]:
+    """(N,) True where a gyro increment implies a rate at or beyond ``range_rad_s`` on an axis.
+
+    The rate is the increment over its own period: the spacing to the previous sample, or
+    the median spacing for the first sample and after a gap (spacing > GAP_FACTOR periods).
+    """
+    n = len(t_ns)
+    if range_rad_s is None or range_rad_s <= 0 or n == 0:
+        return np.zeros(n, dtype=bool)
+    d = np.diff(t_ns).astype(float)
+    med = float(np.median(d[d > 0])) if np.any(d > 0) else 0.0
+    if not med > 0:
+        return np.zeros(n, dtype=bool)
+    dt = np.concatenate([[med], d])
+    dt = np.where((dt <= 0) | (dt > GAP_FACTOR * med), med, dt) / NS_PER_S
+    rate = np.max(np.abs(values), axis=1) / dt
+    # "at the range": a clipped sample equals it up to the rounding of increment / period
+    return rate >= range_rad_s * (1.0 - 1e-9)
+
+
+def impossible_rows(spec: S.ChannelSpec, values: NDArray[np.float64]) -> NDArray[np.bool_]:
     """(N,) True where a row is physically impossible (see module docstring)."""
     names = spec.field_names
     bad = np.zeros(len(values), dtype=bool)
@@ -64,9 +113,6 @@ def impossible_rows(
         bad |= ~(np.einsum("ij,ij->i", r, r) > 0)
         h = np.cross(r, vel)
         bad |= ~(np.einsum("ij,ij->i", h, h) > 0)
-    if spec is S.GYRO and t_gyro_s is not None and t_gyro_s > 0:
-        sq = np.einsum("ij,ij->i", values, values)
-        bad |= sq > (MAX_GYRO_RATE_RAD_S * t_gyro_s) ** 2
     return bad
 
 
@@ -94,10 +140,12 @@ def clean_channel(
     t_gyro_s: float | None,
     dropped: dict[str, int],
     issues: list[str],
+    gyro_range_rad_s: float | None = None,
 ) -> tuple[ChannelData, list[tuple[int, int]]]:
     """Apply every content fix to one channel; returns the cleaned channel and its gaps.
 
-    ``dropped`` (reason -> count) and ``issues`` (one line per fix) are updated in place.
+    ``dropped`` (reason -> count) and ``issues`` (one line per fix) are updated in place;
+    ``gyro_range_rad_s`` (None: not stated) marks saturated gyro increments.
     """
     topic = cd.topic
     t, v = cd.t_ns, cd.values
@@ -110,19 +158,28 @@ def clean_channel(
         issues.append(f"{topic}: dropped {k} of {n0} rows with NaN/inf values")
         t, v = t[finite], v[finite]
 
-    if cd.spec is S.GYRO and t_gyro_s is None:
-        p = nominal_period_ns(np.sort(t))
-        t_gyro_s = p / NS_PER_S if p else None
-    bad = impossible_rows(cd.spec, v, t_gyro_s)
+    bad = impossible_rows(cd.spec, v)
     if bad.any():
         k = int(bad.sum())
         dropped["impossible"] = dropped.get("impossible", 0) + k
         what = {
-            S.GYRO.topic: f"increments implying > {MAX_GYRO_RATE_RAD_S:g} rad/s",
             S.NAVIGATION.topic: "r = 0 or r parallel to v: no LVLH frame",
         }.get(topic, "|roll|,|yaw| > pi, |pitch| > pi/2 or |q| off by > 1e-3")
         issues.append(f"{topic}: dropped {k} rows with impossible values ({what})")
         t, v = t[~bad], v[~bad]
+
+    if cd.spec is S.GYRO and gyro_range_rad_s:
+        order = np.argsort(t, kind="stable")
+        sat = np.zeros(len(t), dtype=bool)
+        sat[order] = saturated_rows(t[order], v[order], gyro_range_rad_s)
+        if sat.any():
+            k = int(sat.sum())
+            dropped["saturated"] = dropped.get("saturated", 0) + k
+            issues.append(
+                f"{topic}: dropped {k} saturated increments (rate at or beyond the gyro range "
+                f"+-{gyro_range_rad_s:g} rad/s on an axis); the filters bridge the gaps"
+            )
+            t, v = t[~sat], v[~sat]
 
     if len(t) > 1 and np.any(np.diff(t) < 0):
         late = t < np.maximum.accumulate(np.concatenate(([t[0]], t[:-1])))
