@@ -11,8 +11,8 @@ import numpy as np
 
 from toolkit import NS_PER_S
 from toolkit.telemetry import schema as S
+from toolkit.telemetry.foxglove import Event
 from toolkit.telemetry.schema import ChannelData
-from toolkit.telemetry.writer import Event
 
 RATES_HZ = {
     S.GYRO.topic: 10.0,

@@ -18,6 +18,7 @@ from toolkit import __version__
 from toolkit.config import filter_config, load_scenario
 from toolkit.errors import InputError
 from toolkit.telemetry import reader as R
+from toolkit.telemetry import records as R_
 from toolkit.telemetry import schema as S
 from toolkit.telemetry import writer as W
 from toolkit.telemetry.reader import read_filter_config, read_recording, require_channels
@@ -261,7 +262,7 @@ def test_compiled_kernels_match_python_reference():
     # record walker on a real chunk: against the mcap library's parse
     chans = synthetic_channels(20.0, rng)
     payloads = S.encode_rows(S.GYRO, chans[S.GYRO.topic].values)
-    recs = W._message_records(4, chans[S.GYRO.topic].t_ns, payloads)
+    recs = R_.message_records(4, chans[S.GYRO.topic].t_ns, payloads)
     buf = np.concatenate(
         [recs.reshape(-1), np.frombuffer(b"\x03" + (5).to_bytes(8, "little") + b"abcde", np.uint8)]
     )
@@ -357,7 +358,22 @@ def test_foxglove_schema_sets_equal_mcap_protobuf_support() -> None:
     from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
     from mcap_protobuf.schema import build_file_descriptor_set
 
-    from toolkit.telemetry.writer import _foxglove_schema
+    from toolkit.telemetry.foxglove import schema_data as _foxglove_schema
 
     for cls in (PoseInFrame, Log):
         assert _foxglove_schema(cls) == build_file_descriptor_set(cls).SerializeToString()
+
+
+def test_reader_does_not_import_the_writer() -> None:
+    """The record layout is shared from telemetry.records; the reader needs nothing of the writer."""
+    import ast
+
+    src = (Path(__file__).resolve().parents[1] / "toolkit" / "telemetry" / "reader.py").read_text()
+    mods = set()
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            mods.add(node.module)
+            mods.update(f"{node.module}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.Import):
+            mods.update(a.name for a in node.names)
+    assert not any(m.startswith("toolkit.telemetry.writer") for m in mods), mods

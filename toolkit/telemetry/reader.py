@@ -17,11 +17,10 @@ The input is opened read-only and never modified.
 
 from __future__ import annotations
 
-import dataclasses
 import struct
 import zlib
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,12 +32,13 @@ from numpy.typing import NDArray
 from toolkit import NS_PER_S
 from toolkit.config import FilterConfig
 from toolkit.errors import ConfigError, InputError
+from toolkit.telemetry import foxglove as F
+from toolkit.telemetry import metadata as M
+from toolkit.telemetry import records as R
 from toolkit.telemetry import schema as S
 from toolkit.telemetry import validate as V
-from toolkit.telemetry.schema import ChannelData
-from toolkit.telemetry.writer import (
-    FILTER_METADATA_NAME,
-    LOG_LEVELS,
+from toolkit.telemetry.foxglove import Event
+from toolkit.telemetry.records import (
     MAGIC,
     MESSAGE_HEADER,
     OP_ATTACHMENT,
@@ -54,13 +54,19 @@ from toolkit.telemetry.writer import (
     OP_METADATA_INDEX,
     OP_SCHEMA,
     OP_STATISTICS,
-    Event,
+    ChunkRecord,
+    Cursor,
+    RecordError,
+    parse_chunk,
+    record_at,
 )
+from toolkit.telemetry.schema import ChannelData
 
-POSE_SCHEMA = "foxglove.PoseInFrame"
-LOG_SCHEMA = "foxglove.Log"
-_LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()}
-_FOOTER_LEN = 9 + 20
+FILTER_METADATA_NAME = M.FILTER_NAME
+
+POSE_SCHEMA = F.POSE_SCHEMA
+LOG_SCHEMA = F.LOG_SCHEMA
+_FOOTER_LEN = R.FOOTER_LEN
 
 
 @dataclass
@@ -98,120 +104,21 @@ class RecordingData:
     total_messages: int
 
 
-class _Bad(Exception):
-    """A record does not parse (reported as damage, never escapes this module)."""
-
-
 # --- byte-level parsing ------------------------------------------------------------------
-
-
-class _Cur:
-    """Bounded little-endian cursor over a buffer; raises _Bad past ``end``."""
-
-    __slots__ = ("b", "p", "end")
-
-    def __init__(self, b: bytes | memoryview, p: int, end: int) -> None:
-        self.b, self.p, self.end = b, p, end
-
-    def take(self, n: int) -> bytes:
-        if n < 0 or self.p + n > self.end:
-            raise _Bad("field runs past the record")
-        out = bytes(self.b[self.p : self.p + n])
-        self.p += n
-        return out
-
-    def u(self, fmt: str, n: int) -> int:
-        if self.p + n > self.end:
-            raise _Bad("field runs past the record")
-        (v,) = struct.unpack_from(fmt, self.b, self.p)
-        self.p += n
-        return v
-
-    def u8(self) -> int:
-        return self.u("<B", 1)
-
-    def u16(self) -> int:
-        return self.u("<H", 2)
-
-    def u32(self) -> int:
-        return self.u("<I", 4)
-
-    def u64(self) -> int:
-        return self.u("<Q", 8)
-
-    def str(self) -> str:
-        try:
-            return self.take(self.u32()).decode()
-        except UnicodeDecodeError:
-            raise _Bad("string is not UTF-8") from None
-
-    def done(self) -> None:
-        """The record must end exactly here (a corrupt inner length shows up as a mismatch)."""
-        if self.p != self.end:
-            raise _Bad("record length does not match its fields")
-
-    def map(self) -> dict[str, str]:
-        n = self.u32()
-        stop = self.p + n
-        if stop > self.end:
-            raise _Bad("map runs past the record")
-        out: dict[str, str] = {}
-        while self.p < stop:
-            k = self.str()
-            out[k] = self.str()
-        if self.p != stop:
-            raise _Bad("map length mismatch")
-        return out
-
-
-def _record_at(b: bytes, pos: int, limit: int) -> tuple[int, int, int]:
-    """(opcode, body start, body end) of the record at ``pos``; _Bad if it overruns ``limit``."""
-    if pos + 9 > limit:
-        raise _Bad(f"record header at byte {pos} runs past the end")
-    op, ln = struct.unpack_from("<BQ", b, pos)
-    if ln > limit - pos - 9:
-        raise _Bad(f"record at byte {pos} (opcode 0x{op:02x}) claims {ln} bytes, beyond the end")
-    return op, pos + 9, pos + 9 + ln
-
-
-@dataclass(slots=True)
-class _Chunk:
-    start: int  # record offset
-    end: int  # record end
-    t0: int
-    t1: int
-    usize: int
-    crc: int
-    compression: str
-    data_start: int
-    data_end: int
-
-
-def _parse_chunk(b: bytes, pos: int, limit: int) -> _Chunk:
-    op, s, e = _record_at(b, pos, limit)
-    if op != OP_CHUNK:
-        raise _Bad(f"expected a chunk at byte {pos}, found opcode 0x{op:02x}")
-    c = _Cur(b, s, e)
-    t0, t1, usize, crc = c.u64(), c.u64(), c.u64(), c.u32()
-    comp = c.str()
-    n = c.u64()
-    if c.p + n != e:
-        raise _Bad(f"chunk at byte {pos}: data length {n} does not match the record length")
-    return _Chunk(pos, e, t0, t1, usize, crc, comp, c.p, e)
 
 
 _DCTX = zstandard.ZstdDecompressor()
 
 
-def _decompress(b: bytes, ch: _Chunk) -> bytes:
+def _decompress(b: bytes, ch: ChunkRecord) -> bytes:
     raw = memoryview(b)[ch.data_start : ch.data_end]
     if ch.usize > 1 << 34:
-        raise _Bad(f"implausible uncompressed size {ch.usize}")
+        raise RecordError(f"implausible uncompressed size {ch.usize}")
     if ch.compression == "zstd":
         try:
             out = _DCTX.decompress(raw, max_output_size=ch.usize)
         except zstandard.ZstdError as exc:
-            raise _Bad(f"zstd: {exc}") from None
+            raise RecordError(f"zstd: {exc}") from None
     elif ch.compression == "":
         out = bytes(raw)
     elif ch.compression == "lz4":
@@ -220,15 +127,15 @@ def _decompress(b: bytes, ch: _Chunk) -> bytes:
 
             out = lz4.frame.decompress(bytes(raw))
         except ImportError:
-            raise _Bad("lz4 chunk and the lz4 package is not installed") from None
+            raise RecordError("lz4 chunk and the lz4 package is not installed") from None
         except Exception as exc:  # lz4 raises RuntimeError and others on corrupt frames
-            raise _Bad(f"lz4: {exc}") from None
+            raise RecordError(f"lz4: {exc}") from None
     else:
-        raise _Bad(f"unknown compression '{ch.compression[:20]}'")
+        raise RecordError(f"unknown compression '{ch.compression[:20]}'")
     if len(out) != ch.usize:
-        raise _Bad(f"decompressed {len(out)} bytes, header says {ch.usize}")
+        raise RecordError(f"decompressed {len(out)} bytes, header says {ch.usize}")
     if ch.crc and zlib.crc32(out) != ch.crc:
-        raise _Bad("CRC mismatch")
+        raise RecordError("CRC mismatch")
     return out
 
 
@@ -359,14 +266,14 @@ class _Reader:
 
     # -- channel table
     def add_schema(self, body: tuple[int, int], buf: bytes | None = None) -> None:
-        c = _Cur(self.b if buf is None else buf, *body)
+        c = Cursor(self.b if buf is None else buf, *body)
         sid, name, enc = c.u16(), c.str(), c.str()
         c.take(c.u32())
         c.done()
         self.schemas.setdefault(sid, (name, enc))
 
     def add_channel(self, body: tuple[int, int], buf: bytes | None = None) -> None:
-        c = _Cur(self.b if buf is None else buf, *body)
+        c = Cursor(self.b if buf is None else buf, *body)
         cid, sid, topic, enc = c.u16(), c.u16(), c.str(), c.str()
         c.map()
         c.done()
@@ -452,19 +359,14 @@ class _Reader:
             acc.v.append(vals[ok])
 
     def _events(self, acc: _Topic, data, logt, poff, plen) -> None:
-        from foxglove_schemas_protobuf.Log_pb2 import Log
-
         for t, o, n in zip(logt.tolist(), poff.tolist(), plen.tolist(), strict=True):
-            m = Log()
             try:
-                m.ParseFromString(data[o : o + n].tobytes())
+                acc.events.append(F.decode_event(data[o : o + n].tobytes(), t))
             except Exception:  # protobuf DecodeError and friends: count, do not invent
                 acc.undecodable += 1
-                continue
-            acc.events.append(Event(int(t), _LEVEL_NAMES.get(int(m.level), "unknown"), m.message))
 
-    def chunk(self, ch: _Chunk) -> None:
-        """Decompress, check and decode one chunk; raises _Bad when it is unusable."""
+    def chunk(self, ch: ChunkRecord) -> None:
+        """Decompress, check and decode one chunk; raises RecordError when it is unusable."""
         raw = _decompress(self.b, ch)
         arr = np.frombuffer(raw, dtype=np.uint8)
         chan, logt, poff, plen, oop, ooff, olen, bad = _walk_records(arr)
@@ -474,7 +376,7 @@ class _Reader:
                     self.add_schema((off + 9, off + 9 + ln), raw)
                 elif op == OP_CHANNEL:
                     self.add_channel((off + 9, off + 9 + ln), raw)
-            except _Bad as exc:
+            except RecordError as exc:
                 self.damage(f"chunk at byte {ch.start}: unreadable 0x{op:02x} record ({exc})")
         self.messages(arr, chan, logt, poff, plen)
         if bad >= 0:
@@ -487,7 +389,7 @@ class _Reader:
 
     # -- metadata and attachments
     def metadata_rec(self, body: tuple[int, int]) -> None:
-        c = _Cur(self.b, *body)
+        c = Cursor(self.b, *body)
         name = c.str()
         md = c.map()
         c.done()
@@ -495,18 +397,18 @@ class _Reader:
 
     def attachment_rec(self, body: tuple[int, int]) -> None:
         s, e = body
-        c = _Cur(self.b, s, e)
+        c = Cursor(self.b, s, e)
         c.u64(), c.u64()
         name, _media = c.str(), c.str()
         data = c.take(c.u64())
         crc = c.u32()
         c.done()
         if crc and zlib.crc32(memoryview(self.b)[s : c.p - 4]) != crc:
-            raise _Bad(f"attachment '{name}' CRC mismatch")
+            raise RecordError(f"attachment '{name}' CRC mismatch")
         try:
             self.attachments[name] = data.decode()
         except UnicodeDecodeError:
-            raise _Bad(f"attachment '{name}' is not UTF-8 text") from None
+            raise RecordError(f"attachment '{name}' is not UTF-8 text") from None
 
 
 # --- summary ----------------------------------------------------------------------------------
@@ -547,8 +449,8 @@ def _read_summary(b: bytes) -> tuple[_Summary | None, str | None]:
     pos = sstart
     try:
         while pos < fpos:
-            op, s, e = _record_at(b, pos, fpos)
-            c = _Cur(b, s, e)
+            op, s, e = record_at(b, pos, fpos)
+            c = Cursor(b, s, e)
             if op == OP_SCHEMA:
                 out.schemas.append((s, e))
             elif op == OP_CHANNEL:
@@ -580,7 +482,7 @@ def _read_summary(b: bytes) -> tuple[_Summary | None, str | None]:
                     counts[cid] = c.u64()
                 out.counts = counts
             pos = e
-    except _Bad as exc:
+    except RecordError as exc:
         return None, f"the summary section does not parse ({exc})"
     return out, None
 
@@ -622,7 +524,7 @@ def read_recording(
     summary, why = _read_summary(b)
     try:
         _check_header(r)
-    except _Bad as exc:
+    except RecordError as exc:
         r.damage(f"header record unreadable ({exc})")
     if summary is not None and (summary.chunks or summary.message_count == 0):
         _read_indexed(r, summary)
@@ -634,10 +536,10 @@ def read_recording(
 
 
 def _check_header(r: _Reader) -> None:
-    op, s, e = _record_at(r.b, 8, len(r.b))
+    op, s, e = record_at(r.b, 8, len(r.b))
     if op != 0x01:
-        raise _Bad(f"expected the header record, found opcode 0x{op:02x}")
-    c = _Cur(r.b, s, e)
+        raise RecordError(f"expected the header record, found opcode 0x{op:02x}")
+    c = Cursor(r.b, s, e)
     c.str(), c.str()  # profile, library: informational only
 
 
@@ -649,19 +551,19 @@ def _read_indexed(r: _Reader, sm: _Summary) -> None:
     r.stats_counts = sm.counts
     for off, length, name in sm.metadata:
         try:
-            op, s, e = _record_at(r.b, off, sm.data_end)
+            op, s, e = record_at(r.b, off, sm.data_end)
             if op != OP_METADATA or e - off != length:
-                raise _Bad("the index does not point at a metadata record")
+                raise RecordError("the index does not point at a metadata record")
             r.metadata_rec((s, e))
-        except _Bad as exc:
+        except RecordError as exc:
             r.damage(f"metadata '{name}' at byte {off} unreadable ({exc})", lost_bytes=length)
     for off, length, name in sm.attachments:
         try:
-            op, s, e = _record_at(r.b, off, sm.data_end)
+            op, s, e = record_at(r.b, off, sm.data_end)
             if op != OP_ATTACHMENT or e - off != length:
-                raise _Bad("the index does not point at an attachment record")
+                raise RecordError("the index does not point at an attachment record")
             r.attachment_rec((s, e))
-        except _Bad as exc:
+        except RecordError as exc:
             r.damage(f"attachment '{name}' at byte {off} unreadable ({exc})", lost_bytes=length)
     wanted_ids = None
     if r.wanted is not None:
@@ -671,11 +573,11 @@ def _read_indexed(r: _Reader, sm: _Summary) -> None:
             _count_skipped(r, mi)
             continue
         try:
-            ch = _parse_chunk(r.b, off, sm.data_end)
+            ch = parse_chunk(r.b, off, sm.data_end)
             if ch.end - off != length:
-                raise _Bad("chunk length differs from its index")
+                raise RecordError("chunk length differs from its index")
             r.chunk(ch)
-        except _Bad as exc:
+        except RecordError as exc:
             r.damage(
                 f"chunk at byte {off} ({length} bytes, t {_s(t0)}-{_s(t1)}) unusable ({exc}); its messages are lost",
                 lost_bytes=length,
@@ -687,16 +589,16 @@ def _count_skipped(r: _Reader, mi: dict[int, int]) -> None:
     """Count (not decode) the messages of a chunk skipped by the topic filter."""
     for cid, off in mi.items():
         try:
-            op, s, e = _record_at(r.b, off, len(r.b))
+            op, s, e = record_at(r.b, off, len(r.b))
             if op == OP_MESSAGE_INDEX:
-                c = _Cur(r.b, s, e)
+                c = Cursor(r.b, s, e)
                 c.u16()
                 n = c.u32() // 16
                 acc = r.topic_of(cid)
                 if acc is not None:
                     acc.count += n
                 r.total += n
-        except _Bad:
+        except RecordError:
             pass
 
 
@@ -720,8 +622,8 @@ def _next_chunk(b: bytes, frm: int) -> int:
             cand = p - _SIG_BACK
             if b[cand] == OP_CHUNK:
                 try:
-                    _parse_chunk(b, cand, len(b))
-                except _Bad:
+                    parse_chunk(b, cand, len(b))
+                except RecordError:
                     p += 1
                     continue
                 best = cand if best < 0 else min(best, cand)
@@ -733,8 +635,8 @@ def _next_chunk(b: bytes, frm: int) -> int:
 def _plausible_record(b: bytes, pos: int) -> bool:
     """A known record header that fits in the file starts at ``pos``."""
     try:
-        op, _, _ = _record_at(b, pos, len(b))
-    except _Bad:
+        op, _, _ = record_at(b, pos, len(b))
+    except RecordError:
         return False
     return 0x01 <= op <= 0x0F
 
@@ -766,8 +668,8 @@ def _read_stream(r: _Reader) -> None:
 
     while pos < n:
         try:
-            op, s, e = _record_at(b, pos, n)
-        except _Bad as exc:
+            op, s, e = record_at(b, pos, n)
+        except RecordError as exc:
             pos = resync(pos, f"truncated or corrupt record at byte {pos} ({exc})")
             continue
         if op == 0 or (op > 0x0F and op < 0x80):
@@ -775,13 +677,13 @@ def _read_stream(r: _Reader) -> None:
             continue
         try:
             if op == OP_CHUNK:
-                ch = _parse_chunk(b, pos, n)
+                ch = parse_chunk(b, pos, n)
                 before = r.total
                 try:
                     r.chunk(ch)
                     if r.total > before:
                         last_t = max(last_t or 0, ch.t1)
-                except _Bad as exc:
+                except RecordError as exc:
                     lost = _lost_after(r, e)
                     r.damage(
                         f"chunk at byte {pos} ({e - pos} bytes, t {_s(ch.t0)}-{_s(ch.t1)}) unusable ({exc}); "
@@ -811,15 +713,15 @@ def _read_stream(r: _Reader) -> None:
             elif op == OP_MESSAGE:
                 _top_level_message(r, pos, e)
             elif op == OP_MESSAGE_INDEX:
-                c = _Cur(b, s, e)
+                c = Cursor(b, s, e)
                 c.u16()
                 if c.u32() != e - s - 6:  # a wrong length here would swallow the next chunk
-                    raise _Bad("message index length mismatch")
+                    raise RecordError("message index length mismatch")
             elif op == OP_DATA_END:
                 return
             elif op == OP_FOOTER:
                 return
-        except _Bad as exc:
+        except RecordError as exc:
             if op == OP_CHUNK:
                 pos = resync(pos, f"chunk record at byte {pos} is corrupt ({exc})")
                 continue
@@ -839,21 +741,21 @@ def _lost_after(r: _Reader, pos: int) -> dict[int, int]:
     b, n = r.b, len(r.b)
     try:
         while pos < n:
-            op, s, e = _record_at(b, pos, n)
+            op, s, e = record_at(b, pos, n)
             if op != OP_MESSAGE_INDEX:
                 break
-            c = _Cur(b, s, e)
+            c = Cursor(b, s, e)
             cid = c.u16()
             out[cid] = out.get(cid, 0) + c.u32() // 16
             pos = e
-    except _Bad:
+    except RecordError:
         pass
     return out
 
 
 def _top_level_message(r: _Reader, pos: int, end: int) -> None:
     if end - pos < MESSAGE_HEADER:
-        raise _Bad("message record too short")
+        raise RecordError("message record too short")
     cid = struct.unpack_from("<H", r.b, pos + 9)[0]
     t = struct.unpack_from("<Q", r.b, pos + 15)[0]
     r.messages(
@@ -968,43 +870,12 @@ def _finish(r: _Reader, validate: bool) -> RecordingData:
 
 
 def read_filter_config(metadata: Mapping[str, Any]) -> FilterConfig | None:
-    """FilterConfig from the ``toolkit.filter`` metadata record (inverse of the writer's).
+    """FilterConfig from the ``toolkit.filter`` metadata record (see :func:`.metadata.decode_filter`).
 
     ``metadata`` is either all records (name -> dict) or that record itself. None
     when absent; InputError naming the key when a value does not parse.
     """
-    if FILTER_METADATA_NAME in metadata:
-        rec = metadata[FILTER_METADATA_NAME]
-    elif "t_gyro_s" in metadata:
-        rec = metadata
-    else:
-        return None
-    if not isinstance(rec, Mapping):
-        return None
-    kw: dict[str, Any] = {}
-    for f in fields(FilterConfig):
-        if f.name not in rec:
-            if f.default is not dataclasses.MISSING:  # has a default (lpf_cutoff_hz)
-                continue
-            raise InputError(f"metadata {FILTER_METADATA_NAME}: key '{f.name}' is missing")
-        text = str(rec[f.name])
-        try:
-            if f.name == "sigma_n":
-                vals = tuple(float(x) for x in text.split(","))
-                if len(vals) != 3:
-                    raise ValueError
-                kw[f.name] = vals
-            else:
-                kw[f.name] = float(text)
-        except ValueError:
-            raise InputError(
-                f"metadata {FILTER_METADATA_NAME}: key '{f.name}' = {text[:40]!r} is not "
-                + ("three comma-separated numbers" if f.name == "sigma_n" else "a number")
-            ) from None
-    try:
-        return FilterConfig(**kw)
-    except ConfigError as exc:
-        raise InputError(f"metadata {FILTER_METADATA_NAME}: {exc}") from None
+    return M.decode_filter(metadata)
 
 
 def _main_damage(rep: ReadReport) -> str:
