@@ -17,6 +17,7 @@ from test_telemetry_fixtures import synthetic_channels, synthetic_events, synthe
 from toolkit import __version__
 from toolkit.config import filter_config, load_scenario
 from toolkit.errors import InputError
+from toolkit.telemetry import metadata as M
 from toolkit.telemetry import reader as R
 from toolkit.telemetry import records as R_
 from toolkit.telemetry import schema as S
@@ -238,12 +239,17 @@ def test_topic_filter_matches_full_read(recording):
 def test_read_filter_config_errors():
     fc = filter_config(load_scenario("paper"))
     md = W.filter_metadata(fc)
+    assert "sigma_n_roll_rad" in md and "sigma_n" not in md  # one key per value
     assert read_filter_config({}) is None
     assert read_filter_config({W.FILTER_METADATA_NAME: md}) == fc
-    with pytest.raises(InputError, match="sigma_n"):
-        read_filter_config({**md, "sigma_n": "1,2"})
+    with pytest.raises(InputError, match="sigma_n_pitch_rad"):
+        read_filter_config({**md, "sigma_n_pitch_rad": "1,2"})
     with pytest.raises(InputError, match="'t_update_s' is missing"):
         read_filter_config({k: v for k, v in md.items() if k != "t_update_s"})
+    legacy = M.encode_filter_legacy(fc)  # the form of recordings written before
+    assert read_filter_config(legacy) == fc
+    with pytest.raises(InputError, match="sigma_n"):
+        read_filter_config({**legacy, "sigma_n": "1,2"})
 
 
 def test_compiled_kernels_match_python_reference():

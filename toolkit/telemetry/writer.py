@@ -68,8 +68,8 @@ class WriteSummary:
 
 
 def filter_metadata(fc: FilterConfig) -> dict[str, str]:
-    """The ``toolkit.filter`` record of ``fc`` (see :mod:`.metadata`)."""
-    return M.encode_filter_legacy(fc)
+    """The ``toolkit.filter`` record of ``fc``: one key per value (see :mod:`.metadata`)."""
+    return M.encode_filter(fc)
 
 
 def scenario_metadata(scenario_toml: str | None) -> dict[str, str]:
@@ -490,7 +490,7 @@ def _write_metadata(
     """The metadata records and the scenario attachment (data section, before the chunks)."""
     f.metadata(M.SCENARIO_NAME, M.encode_scenario(scenario_toml))
     if filter_config is not None:
-        f.metadata(M.FILTER_NAME, M.encode_filter_legacy(filter_config))
+        f.metadata(M.FILTER_NAME, M.encode_filter(filter_config))
     if user:
         f.metadata(M.USER_NAME, user)
     if scenario_toml is not None:
