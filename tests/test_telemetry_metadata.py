@@ -55,10 +55,10 @@ def test_legacy_form_still_reads() -> None:
 
 
 def test_legacy_record_of_a_committed_recording() -> None:
-    """The golden recording was written with the legacy form; read its record with mcap."""
+    """A recording written before the keyed form (tests/data); its record read with mcap."""
     from mcap.reader import make_reader
 
-    golden = Path(__file__).parent / "data" / "golden_paper_60s.mcap"
+    golden = Path(__file__).parent / "data" / "legacy_v1_paper_60s.mcap"
     with open(golden, "rb") as fh:
         recs = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
     assert "sigma_n" in recs[M.FILTER_NAME]

@@ -26,6 +26,7 @@ from toolkit.telemetry.reader import read_filter_config, read_recording, require
 from toolkit.telemetry.writer import Event, write_recording
 
 DURATION_S = 300.0
+EPOCH_NS = 1_773_964_800_000_000_000  # 2026-03-20T00:00:00Z
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +45,7 @@ def recording(tmp_path_factory):
         pose_t_ns=pt,
         pose_q_BL=pq,
         chunk_size=64 * 1024,
+        epoch_ns=EPOCH_NS,
     )
     summary = write_recording(path, chans, **kw)
     return dict(path=path, chans=chans, pose=(pt, pq), events=ev, sc=sc, kw=kw, summary=summary)
@@ -110,7 +112,7 @@ def test_mcap_library_reads_everything(recording):
     pt, pq = recording["pose"]
     poses = per[S.POSE_TOPIC]
     assert poses[0][2].name == "foxglove.PoseInFrame"
-    np.testing.assert_array_equal([m.log_time for m, _, _ in poses], pt)
+    np.testing.assert_array_equal([m.log_time for m, _, _ in poses], pt + EPOCH_NS)
     got_q = np.array(
         [
             [d.pose.orientation.x, d.pose.orientation.y, d.pose.orientation.z, d.pose.orientation.w]
@@ -119,7 +121,8 @@ def test_mcap_library_reads_everything(recording):
     )
     np.testing.assert_array_equal(got_q, pq)
     assert all(d.frame_id == "lvlh" and d.pose.position.x == 0 for _, d, _ in poses)
-    assert [d.timestamp.seconds * 10**9 + d.timestamp.nanos for _, d, _ in poses] == pt.tolist()
+    stamps = [d.timestamp.seconds * 10**9 + d.timestamp.nanos for _, d, _ in poses]
+    assert stamps == (pt + EPOCH_NS).tolist()
     logs = per[S.EVENTS_TOPIC]
     assert [d.message for _, d, _ in logs] == [e.text for e in recording["events"]]
     assert logs[0][2].name == "foxglove.Log"
@@ -131,7 +134,7 @@ def test_chunked_indexed_summary(recording):
     assert len(summ.chunk_indexes) > 3
     assert all(ci.compression == "zstd" for ci in summ.chunk_indexes)
     assert all(ci.message_index_offsets for ci in summ.chunk_indexes)
-    assert len(summ.metadata_indexes) == 3 and len(summ.attachment_indexes) == 1
+    assert len(summ.metadata_indexes) == 4 and len(summ.attachment_indexes) == 1
     starts = [ci.message_start_time for ci in summ.chunk_indexes]
     assert starts == sorted(starts)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from datetime import UTC, datetime, timedelta
 import tomllib
 import types
 import typing
@@ -34,12 +35,51 @@ def _f(check: str | None = None, *, choices: tuple[str, ...] | None = None) -> A
     return field(metadata={"check": check, "choices": choices})
 
 
+# --- absolute time ----------------------------------------------------------------------------
+
+
+def epoch_ns_of(text: str) -> int:
+    """ns since the Unix epoch (1970-01-01T00:00:00Z) of an ISO 8601 time.
+
+    ``Z`` or ``+00:00`` mark UTC, no offset means UTC, another offset is converted.
+    ValueError when the text does not parse or lies before 1970 (MCAP log times
+    are unsigned ns since the Unix epoch). Exact to the microsecond (``datetime``).
+    """
+    dt = datetime.fromisoformat(text.strip())
+    if dt.tzinfo is None:
+        dt = dt.replace(tzinfo=UTC)
+    d = dt - datetime(1970, 1, 1, tzinfo=UTC)
+    ns = (d.days * 86400 + d.seconds) * 1_000_000_000 + d.microseconds * 1000
+    if ns < 0:
+        raise ValueError(f"{text!r} is before 1970-01-01T00:00:00Z")
+    return ns
+
+
+def utc_of_ns(ns: int) -> str:
+    """ISO 8601 UTC text of ns since the Unix epoch, e.g. ``2026-03-20T00:00:00Z``.
+
+    Whole seconds print without a fraction; otherwise nine digits (ns) are kept, so
+    ``epoch_ns_of(utc_of_ns(ns)) == ns`` whenever ``ns`` is a whole microsecond.
+    """
+    sec, frac = divmod(int(ns), 1_000_000_000)
+    base = (datetime(1970, 1, 1, tzinfo=UTC) + timedelta(seconds=sec)).strftime("%Y-%m-%dT%H:%M:%S")
+    return f"{base}Z" if frac == 0 else f"{base}.{frac:09d}Z"
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ScenarioInfo:
     name: str = "custom"
     description: str = ""
     duration_s: float = _f(_POS)
     seed: int = _f(_NONNEG)
+    #: ISO 8601 UTC time of t = 0: the recording's epoch (MCAP log_time = epoch + t) and the
+    #: sun ephemeris epoch. Older files named it [sun].epoch_utc (see _legacy_epoch).
+    epoch_utc: str
+
+    @property
+    def epoch_ns(self) -> int:
+        """The epoch in ns since the Unix epoch."""
+        return epoch_ns_of(self.epoch_utc)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -87,9 +127,10 @@ class Orbit:
 class Sun:
     model: str = _f(choices=("fixed", "ephemeris"))
     direction_I: tuple[float, float, float]
-    epoch_utc: str
     shadow: bool
     sun_sensor_outages_s: tuple[tuple[float, float], ...]
+    #: the ephemeris epoch: a copy of [scenario].epoch_utc, set on load (not a key of [sun])
+    epoch_utc: str = field(default="", metadata={"derived": "scenario.epoch_utc"})
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -194,6 +235,7 @@ class Scenario:
         ``scenario.replace(estimator={"t_update_s": 10.0})``.
         """
         raw = to_dict(self)
+        sections = _legacy_epoch(dict(sections), "<override>")
         for sec, kv in sections.items():
             if sec not in raw:
                 raise ConfigError(f"<override>: unknown table [{sec}]")
@@ -301,7 +343,7 @@ def _raw_scenario(name_or_path: str | Path, seen: tuple[str, ...] = ()) -> tuple
             text = p.read_text()
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"{p}: cannot read scenario ({exc})") from None
-        raw = _read_toml(text, str(p))
+        raw = _legacy_epoch(_read_toml(text, str(p)), str(p))
         base = raw.get("base", "paper")
         if not isinstance(base, str):
             raise ConfigError(f"{p}: key 'base' must be a scenario name string")
@@ -310,7 +352,7 @@ def _raw_scenario(name_or_path: str | Path, seen: tuple[str, ...] = ()) -> tuple
         base_raw, _ = _raw_scenario(base, seen + (s,))
         return _merge(base_raw, raw, str(p)), str(p)
     text = _builtin_text(s)
-    raw = _read_toml(text, f"scenario '{s}'")
+    raw = _legacy_epoch(_read_toml(text, f"scenario '{s}'"), f"scenario '{s}'")
     base = raw.get("base")
     if base is not None and base != s:
         base_raw, _ = _raw_scenario(base, seen + (s,))
@@ -432,15 +474,13 @@ def _check_scenario(s: Scenario, where: str) -> None:
             f"{where}: [estimator].t_update_s must be a whole multiple of the attitude-sensor "
             f"period 1/attitude_sensor_hz, got {s.estimator.t_update_s}"
         )
-    if s.sun.model == "ephemeris":
-        from datetime import datetime
-
-        try:
-            datetime.fromisoformat(s.sun.epoch_utc)
-        except ValueError:
-            raise ConfigError(
-                f"{where}: [sun].epoch_utc must be ISO 8601 like 2026-03-20T00:00:00"
-            ) from None
+    try:
+        epoch_ns_of(s.scenario.epoch_utc)
+    except ValueError as exc:
+        raise ConfigError(
+            f"{where}: [scenario].epoch_utc must be an ISO 8601 UTC time after 1970 like "
+            f"2026-03-20T00:00:00Z ({exc})"
+        ) from None
 
 
 _SECTIONS: dict[str, type] = {
@@ -458,7 +498,45 @@ _SECTIONS: dict[str, type] = {
 }
 
 
+def _legacy_epoch(tables: dict[str, Any], where: str) -> dict[str, Any]:
+    """Move the old ``[sun].epoch_utc`` to ``[scenario].epoch_utc``, its name since format 2.
+
+    The rule, applied to each layer on its own (a file, its base, keyword overrides,
+    a recording's attached TOML) before layers are merged: a layer that gives only
+    ``[sun].epoch_utc`` sets ``[scenario].epoch_utc`` to it; one that gives both must
+    give the same instant (else ConfigError naming both keys). So an old file based
+    on ``paper`` keeps its own epoch, and old recordings' scenarios still load.
+    """
+    sun = tables.get("sun")
+    if not isinstance(sun, dict) or "epoch_utc" not in sun:
+        return tables
+    out = dict(tables)
+    sun = dict(sun)
+    old = sun.pop("epoch_utc")
+    out["sun"] = sun
+    info = out.get("scenario", {})
+    if not isinstance(info, dict):
+        return out  # _build names the bad table
+    info = dict(info)
+    new = info.get("epoch_utc")
+    if new is None:
+        info["epoch_utc"] = old
+    elif new != old:
+        try:
+            same = epoch_ns_of(str(new)) == epoch_ns_of(str(old))
+        except ValueError:
+            same = False
+        if not same:
+            raise ConfigError(
+                f"{where}: [sun].epoch_utc = {old!r} and [scenario].epoch_utc = {new!r} differ; "
+                "[sun].epoch_utc is the old name of [scenario].epoch_utc: keep only that one"
+            )
+    out["scenario"] = info
+    return out
+
+
 def _build(raw: dict[str, Any], where: str) -> Scenario:
+    raw = _legacy_epoch(raw, where)
     unknown = sorted(set(raw) - set(_SECTIONS) - {"base"})
     if unknown:
         raise ConfigError(
@@ -471,6 +549,7 @@ def _build(raw: dict[str, Any], where: str) -> Scenario:
         if not isinstance(raw[sec], dict):
             raise ConfigError(f"{where}: [{sec}] must be a table")
         kw[sec] = build_table(cls, raw[sec], sec, where)
+    kw["sun"] = dataclasses.replace(kw["sun"], epoch_utc=kw["scenario"].epoch_utc)
     s = Scenario(**kw, source_toml="")
     _check_scenario(s, where)
     return dataclasses.replace(s, source_toml=dumps_toml(to_dict(s)))
@@ -482,6 +561,7 @@ def load_scenario(name_or_path: str | Path = "paper", **overrides: dict[str, Any
     ``overrides`` replace keys per table: ``load_scenario("paper", scenario={"duration_s": 600})``.
     """
     raw, where = _raw_scenario(name_or_path)
+    overrides = _legacy_epoch(dict(overrides), where)
     for sec, kv in overrides.items():
         raw = _merge(raw, {sec: kv}, where)
     return _build(raw, where)
@@ -501,7 +581,11 @@ def to_dict(s: Scenario) -> dict[str, dict[str, Any]]:
         return v
 
     return {
-        sec: {f.name: plain(getattr(getattr(s, sec), f.name)) for f in dataclasses.fields(cls)}
+        sec: {
+            f.name: plain(getattr(getattr(s, sec), f.name))
+            for f in dataclasses.fields(cls)
+            if "derived" not in f.metadata  # copies of another key (Sun.epoch_utc)
+        }
         for sec, cls in _SECTIONS.items()
     }
 

@@ -135,6 +135,7 @@ def simulate_recording(scenario: Scenario, out_path: Path, *, progress: bool = F
         events=[Event(t_ns=e.t_ns, level=e.level, text=e.text) for e in sim.events],
         pose_t_ns=sim.pose_t_ns,
         pose_q_BL=sim.pose_q_BL,
+        epoch_ns=scenario.scenario.epoch_ns,  # [scenario].epoch_utc: log_time = epoch + t
     )
     return SimSummary(
         path=out_path,

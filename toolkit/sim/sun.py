@@ -3,8 +3,8 @@
 ``[sun].model = "fixed"`` uses ``[sun].direction_I``; ``"ephemeris"`` uses the
 low-precision solar coordinates of the Astronomical Almanac (section C,
 "Low precision formulas for the Sun", about 0.01 deg between 1950 and 2050)
-from ``[sun].epoch_utc`` + t. UTC is used for TT (the ~69 s difference moves
-the sun by 0.0008 deg). The shadow is a cylinder of the Earth's radius behind
+from ``[scenario].epoch_utc`` + t (copied to ``Sun.epoch_utc``). UTC is used for
+TT (the ~69 s difference moves the sun by 0.0008 deg). The shadow is a cylinder of the Earth's radius behind
 the Earth along the sun line (no penumbra). ``in_eclipse`` in the recording
 means "the sun sensor has no sun": Earth shadow (when ``[sun].shadow``) or a
 forced outage from ``[sun].sun_sensor_outages_s`` (intervals ``[t0, t1)``).

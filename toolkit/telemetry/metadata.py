@@ -9,6 +9,11 @@ Records (MCAP Metadata, string -> string maps):
   ``repr`` so that they read back exactly. Recordings written before this form
   hold the legacy form (FilterConfig field names, ``sigma_n`` as three
   comma-separated numbers); :func:`decode_filter` reads both;
+- ``toolkit.time``: ``epoch_ns`` (integer ns since the Unix epoch of the recording's
+  t = 0) and ``epoch_utc`` (the same instant, ISO 8601 UTC). Every MCAP log time is
+  ``epoch_ns + t``; the reader returns t. Each channel record repeats ``epoch_ns`` in its
+  metadata (:data:`CHANNEL_EPOCH_KEY`), so a damaged metadata record does not lose the
+  epoch. Recordings written before format 2 have neither: their epoch is 0;
 - ``toolkit.user``: free-form keys given by the producer (the importer's
   ``import.*`` keys, the simulator's ``producer``).
 """
@@ -23,13 +28,17 @@ from collections.abc import Mapping
 from typing import Any
 
 from toolkit import __version__
-from toolkit.config import FilterConfig
+from toolkit.config import FilterConfig, epoch_ns_of, utc_of_ns
 from toolkit.errors import ConfigError, InputError
 from toolkit.telemetry import schema as S
 
 SCENARIO_NAME = S.METADATA_NAME
 FILTER_NAME = "toolkit.filter"
 USER_NAME = "toolkit.user"
+TIME_NAME = "toolkit.time"
+CHANNEL_EPOCH_KEY = "toolkit.epoch_ns"
+#: log times are u64 ns; the reader works in int64, so epoch + t stays below 2**63
+MAX_LOG_TIME_NS = 2**63 - 1
 
 #: FilterConfig field -> its metadata key(s), each named with its unit. A field that is a
 #: per-axis tuple has one key per axis. Every FilterConfig field must be listed (a test
@@ -197,3 +206,60 @@ def decode_filter(metadata: Mapping[str, Any]) -> FilterConfig | None:
         return FilterConfig(**kw)
     except ConfigError as exc:
         raise InputError(f"metadata {FILTER_NAME}: {exc}") from None
+
+
+# --- toolkit.time ------------------------------------------------------------------------
+
+
+def encode_time(epoch_ns: int) -> dict[str, str]:
+    """The ``toolkit.time`` record of an epoch (ns since the Unix epoch)."""
+    return {"epoch_ns": str(int(epoch_ns)), "epoch_utc": utc_of_ns(epoch_ns)}
+
+
+def channel_metadata(epoch_ns: int) -> dict[str, str]:
+    """The metadata map of every channel record (the epoch, repeated)."""
+    return {CHANNEL_EPOCH_KEY: str(int(epoch_ns))}
+
+
+def _epoch_int(text: str, where: str) -> int:
+    try:
+        v = int(text)
+    except (TypeError, ValueError):
+        raise InputError(f"{where} = {str(text)[:40]!r} is not an integer (ns)") from None
+    if not 0 <= v <= MAX_LOG_TIME_NS:
+        raise InputError(f"{where} = {v} is outside 0 .. 2**63 - 1 ns")
+    return v
+
+
+def decode_time(metadata: Mapping[str, Mapping[str, str]]) -> int | None:
+    """The epoch (ns) of the ``toolkit.time`` record; None when the record is absent.
+
+    InputError when ``epoch_ns`` does not parse, or disagrees with ``epoch_utc``
+    (a microsecond-exact check: ``datetime`` carries no more).
+    """
+    rec = metadata.get(TIME_NAME)
+    if rec is None:
+        return None
+    if "epoch_ns" not in rec:
+        raise InputError(f"metadata {TIME_NAME}: key 'epoch_ns' is missing")
+    ns = _epoch_int(rec["epoch_ns"], f"metadata {TIME_NAME}: key 'epoch_ns'")
+    utc = rec.get("epoch_utc")
+    if utc is not None:
+        try:
+            u = epoch_ns_of(utc)
+        except ValueError:
+            raise InputError(
+                f"metadata {TIME_NAME}: key 'epoch_utc' = {utc[:40]!r} is not ISO 8601"
+            ) from None
+        if u // 1000 != ns // 1000:
+            raise InputError(
+                f"metadata {TIME_NAME}: epoch_utc {utc} and epoch_ns {ns} are not the same time"
+            )
+    return ns
+
+
+def decode_channel_epoch(md: Mapping[str, str], topic: str) -> int | None:
+    """The epoch a channel record repeats (None when it has none, as before format 2)."""
+    if CHANNEL_EPOCH_KEY not in md:
+        return None
+    return _epoch_int(md[CHANNEL_EPOCH_KEY], f"channel {topic}: metadata '{CHANNEL_EPOCH_KEY}'")

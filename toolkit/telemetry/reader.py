@@ -17,6 +17,7 @@ The input is opened read-only and never modified.
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 import zlib
 from collections.abc import Iterable, Mapping
@@ -30,7 +31,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from toolkit import NS_PER_S
-from toolkit.config import FilterConfig
+from toolkit.config import FilterConfig, utc_of_ns
 from toolkit.errors import ConfigError, InputError
 from toolkit.telemetry import foxglove as F
 from toolkit.telemetry import metadata as M
@@ -102,6 +103,14 @@ class RecordingData:
     events: list[Event]
     report: ReadReport
     total_messages: int
+    #: ns since the Unix epoch of the recording's t = 0 (0 for recordings before format 2);
+    #: every ``t_ns`` above (channels, events, report spans) is relative to it
+    epoch_ns: int = 0
+
+    @property
+    def epoch_utc(self) -> str:
+        """The epoch as ISO 8601 UTC text (``1970-01-01T00:00:00Z`` for old recordings)."""
+        return utc_of_ns(self.epoch_ns)
 
 
 # --- byte-level parsing ------------------------------------------------------------------
@@ -255,6 +264,13 @@ class _Reader:
         self.lost_spans: list[tuple[int, int]] = []
         self.stats_counts: dict[int, int] | None = None
         self.orphans: dict[int, int] = {}
+        #: epochs as the records state them (toolkit.time; channel records): resolved in _finish
+        self.channel_epochs: dict[str, int] = {}
+        self.epoch_hint = 0  # for the times printed in damage lines before the epoch is resolved
+
+    def ts(self, t_abs: int | None) -> str:
+        """A log time as seconds since the recording's epoch (for messages)."""
+        return _s(None if t_abs is None else t_abs - self.epoch_hint)
 
     # -- damage bookkeeping
     def damage(self, text: str, lost_bytes: int = 0, span: tuple[int, int] | None = None) -> None:
@@ -275,8 +291,17 @@ class _Reader:
     def add_channel(self, body: tuple[int, int], buf: bytes | None = None) -> None:
         c = Cursor(self.b if buf is None else buf, *body)
         cid, sid, topic, enc = c.u16(), c.u16(), c.str(), c.str()
-        c.map()
+        cmd = c.map()
         c.done()
+        try:
+            ep = M.decode_channel_epoch(cmd, topic)
+        except InputError as exc:
+            self.report.issues.append(f"{exc}; ignored")
+            ep = None
+        if ep is not None:
+            self.channel_epochs.setdefault(topic, ep)
+            if not self.epoch_hint:
+                self.epoch_hint = ep
         rec = (sid, topic, enc)
         old = self.channels.get(cid)
         if old is None:
@@ -394,6 +419,11 @@ class _Reader:
         md = c.map()
         c.done()
         self.metadata.setdefault(name, {}).update(md)
+        if name == M.TIME_NAME:
+            try:
+                self.epoch_hint = M.decode_time(self.metadata) or self.epoch_hint
+            except InputError:
+                pass  # reported by _finish
 
     def attachment_rec(self, body: tuple[int, int]) -> None:
         s, e = body
@@ -579,7 +609,7 @@ def _read_indexed(r: _Reader, sm: _Summary) -> None:
             r.chunk(ch)
         except RecordError as exc:
             r.damage(
-                f"chunk at byte {off} ({length} bytes, t {_s(t0)}-{_s(t1)}) unusable ({exc}); its messages are lost",
+                f"chunk at byte {off} ({length} bytes, t {r.ts(t0)}-{r.ts(t1)}) unusable ({exc}); its messages are lost",
                 lost_bytes=length,
                 span=(t0, t1),
             )
@@ -654,7 +684,7 @@ def _read_stream(r: _Reader) -> None:
         if nxt < 0:
             r.damage(
                 f"{why}; nothing readable after byte {at} ({n - at} bytes lost"
-                + (f", everything after t={_s(last_t)} is lost" if last_t is not None else "")
+                + (f", everything after t={r.ts(last_t)} is lost" if last_t is not None else "")
                 + ")",
                 lost_bytes=n - at,
                 span=span,
@@ -686,7 +716,7 @@ def _read_stream(r: _Reader) -> None:
                 except RecordError as exc:
                     lost = _lost_after(r, e)
                     r.damage(
-                        f"chunk at byte {pos} ({e - pos} bytes, t {_s(ch.t0)}-{_s(ch.t1)}) unusable ({exc}); "
+                        f"chunk at byte {pos} ({e - pos} bytes, t {r.ts(ch.t0)}-{r.ts(ch.t1)}) unusable ({exc}); "
                         + (
                             f"{sum(lost.values())} messages lost"
                             if lost
@@ -731,7 +761,7 @@ def _read_stream(r: _Reader) -> None:
         pos = e
     r.damage(
         "the file ends before the end of the data section (truncated)"
-        + (f"; messages after t={_s(last_t)} may be missing" if last_t is not None else "")
+        + (f"; messages after t={r.ts(last_t)} may be missing" if last_t is not None else "")
     )
 
 
@@ -781,6 +811,33 @@ _LOSSY = {
 }
 
 
+def _resolve_epoch(r: _Reader) -> int:
+    """The recording's epoch: ``toolkit.time``, else the channel records' copy, else 0.
+
+    0 is the epoch of recordings written before format 2 (their log times are the
+    times since the scenario start). Disagreeing copies are reported as an issue.
+    """
+    rep = r.report
+    try:
+        md_epoch = M.decode_time(r.metadata)
+    except InputError as exc:
+        rep.issues.append(f"{exc}; the epoch is taken from the channel records")
+        md_epoch = None
+    ch = set(r.channel_epochs.values())
+    if md_epoch is not None:
+        if ch - {md_epoch}:
+            rep.issues.append(
+                f"channel records state the epoch {sorted(ch)} ns, metadata {M.TIME_NAME} "
+                f"{md_epoch} ns; used the metadata's"
+            )
+        return md_epoch
+    if len(ch) > 1:
+        rep.issues.append(f"channel records state different epochs {sorted(ch)} ns; used the first")
+    if ch:
+        return next(iter(r.channel_epochs.values()))
+    return 0
+
+
 def _finish(r: _Reader, validate: bool) -> RecordingData:
     rep = r.report
     for cid, k in r.orphans.items():
@@ -790,6 +847,11 @@ def _finish(r: _Reader, validate: bool) -> RecordingData:
     scenario_toml = r.attachments.get(S.ATTACHMENT_NAME) or md.get(S.METADATA_NAME, {}).get(
         "scenario_toml"
     )
+    epoch = _resolve_epoch(r)
+    for acc in r.by_topic.values():  # log times -> ns since the epoch
+        acc.t = [t - epoch for t in acc.t]
+        acc.events = [dataclasses.replace(e, t_ns=e.t_ns - epoch) for e in acc.events]
+    r.lost_spans = [(a - epoch, b - epoch) for a, b in r.lost_spans]
     fc = None
     if FILTER_METADATA_NAME in md:
         try:
@@ -866,6 +928,7 @@ def _finish(r: _Reader, validate: bool) -> RecordingData:
         events=events,
         report=rep,
         total_messages=r.total,
+        epoch_ns=epoch,
     )
 
 

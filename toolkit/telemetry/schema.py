@@ -9,7 +9,8 @@ the layout (another writer, field order, unknown fields) falls back to the
 protobuf runtime, so foreign but valid encodings still decode.
 
 ``log_time`` (= ``publish_time``) of every message is the sample time in ns
-since the scenario epoch. The field tables below are the documentation of
+since the Unix epoch: the recording's epoch (metadata ``toolkit.time``) plus the
+time since the epoch that :class:`ChannelData` holds. The field tables below are the documentation of
 ``recordings/README.md``.
 """
 
@@ -25,7 +26,7 @@ PACKAGE = "toolkit.telemetry"
 PROFILE = "toolkit"  # MCAP header profile
 METADATA_NAME = "toolkit.scenario"  # metadata record: scenario tables (flattened) + versions
 ATTACHMENT_NAME = "scenario.toml"  # the scenario TOML as an attachment
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"  # 2: log_time is ns since the Unix epoch (toolkit.time)
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,14 +8,17 @@ would dominate a one-day recording (~1.6 M messages). Layout::
     magic, Header(profile "toolkit")
     Schema x S, Channel x C                  (data section, outside chunks: a damaged
                                               chunk never takes the channel table with it)
-    Metadata "toolkit.scenario", "toolkit.filter", "toolkit.user", Attachment scenario.toml
+    Metadata "toolkit.scenario", "toolkit.time", "toolkit.filter", "toolkit.user",
+    Attachment scenario.toml
     [Chunk(zstd), MessageIndex x channels]   repeated, messages in time order
     DataEnd(data CRC)
     Summary: Schemas, Channels, Statistics, ChunkIndexes, AttachmentIndex, MetadataIndexes,
              SummaryOffsets
     Footer(summary CRC), magic
 
-``log_time = publish_time = t_ns``, sequence numbers count per channel from 0.
+``log_time = publish_time = epoch_ns + t_ns`` (ns since the Unix epoch, the MCAP
+convention, so viewers show real dates; ``toolkit.time`` records the epoch and each
+channel record repeats it), sequence numbers count per channel from 0.
 Everything is a function of the inputs only (no wall clock, fixed zstd level,
 create/log time 0 on the attachment), so the same inputs give the same bytes.
 The file is written front to back as it is assembled (:class:`_McapFile`); the
@@ -63,8 +66,9 @@ class WriteSummary:
     path: Path
     messages_per_topic: dict[str, int]
     bytes: int
-    t_start_ns: int
+    t_start_ns: int  # first and last message time, ns since the epoch
     t_end_ns: int
+    epoch_ns: int = 0  # ns since the Unix epoch of t = 0
 
 
 def filter_metadata(fc: FilterConfig) -> dict[str, str]:
@@ -112,6 +116,36 @@ def _check_pose(
     return t, q
 
 
+def _check_epoch(
+    path: Path,
+    epoch_ns: Any,
+    chans: list[ChannelData],
+    events: Sequence[EventLike],
+    pose_t_ns: NDArray[np.int64] | None,
+) -> int:
+    """``epoch_ns`` as an int; every time t >= 0 and epoch + t below 2**63 ns."""
+    if isinstance(epoch_ns, bool) or not isinstance(epoch_ns, (int, np.integer)):
+        raise InputError(f"{path}: epoch_ns must be an integer (ns since 1970), got {epoch_ns!r}")
+    epoch_ns = int(epoch_ns)
+    if epoch_ns < 0:
+        raise InputError(f"{path}: epoch_ns must be >= 0 (ns since 1970), got {epoch_ns}")
+    t_max = [int(cd.t_ns.max()) for cd in chans if len(cd)]
+    if pose_t_ns is not None and len(pose_t_ns):
+        if int(pose_t_ns.min()) < 0:
+            raise InputError(f"{path}: pose_t_ns is negative; times are ns since the epoch")
+        t_max.append(int(pose_t_ns.max()))
+    ev = [int(e.t_ns) for e in events]
+    if ev and min(ev) < 0:
+        raise InputError("events: negative t_ns; times are ns since the scenario epoch")
+    t_max.extend(ev)
+    if t_max and epoch_ns + max(t_max) > M.MAX_LOG_TIME_NS:
+        raise InputError(
+            f"{path}: epoch_ns + t reaches {epoch_ns + max(t_max)} ns, beyond 2**63 - 1; "
+            "use an epoch before 2262"
+        )
+    return epoch_ns
+
+
 def _check_output_dir(path: Path) -> None:
     if path.parent.exists() and not path.parent.is_dir():
         raise InputError(f"{path}: {path.parent} is a file, not a directory; choose another path")
@@ -133,13 +167,16 @@ def write_recording(
     pose_t_ns: np.ndarray | None = None,
     pose_q_BL: np.ndarray | None = None,
     chunk_size: int = 1 << 20,
+    epoch_ns: int = 0,
 ) -> WriteSummary:
     """Write ``channels`` (topic -> ChannelData) to the MCAP recording ``path``, atomically.
 
     pose_t_ns (P,) int64 ns and pose_q_BL (P, 4) scalar-last q_BL (B rel. LVLH) add the
     ``foxglove.PoseInFrame`` channel; ``events`` (objects with ``t_ns, level, text``) the
     ``foxglove.Log`` channel. ``chunk_size`` is the uncompressed chunk size (bytes) after
-    which a chunk is closed. The file appears under ``path`` only when complete.
+    which a chunk is closed. ``epoch_ns``: ns since the Unix epoch of t = 0 (every
+    ``t_ns`` here is relative to it; the file's log times are ``epoch_ns + t_ns``).
+    The file appears under ``path`` only when complete.
     """
     path = Path(path)
     _check_output_dir(path)
@@ -147,26 +184,32 @@ def write_recording(
         raise InputError(f"{path}: chunk_size must be >= 1, got {chunk_size}")
     chans = _check_channels(path, channels)
     pose_t_ns, pose_q_BL = _check_pose(path, pose_t_ns, pose_q_BL)
+    epoch_ns = _check_epoch(path, epoch_ns, chans, events, pose_t_ns)
     user = {str(k): str(v) for k, v in (metadata or {}).items()}
 
-    table = _channel_table(chans, events, pose_t_ns, pose_q_BL)
+    table = _channel_table(chans, events, pose_t_ns, pose_q_BL, epoch_ns)
     stream = _time_ordered(table)
     spans = _chunk_spans(stream.end_off, chunk_size)
     compressed = _compress_chunks(stream, spans)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         f = _McapFile(fh)
-        f.head(table)
-        _write_metadata(f, scenario_toml, filter_config, user)
+        f.head(table, M.channel_metadata(epoch_ns))
+        _write_metadata(f, scenario_toml, epoch_ns, filter_config, user)
         for span, comp in zip(spans, compressed, strict=True):
             f.chunk(stream, span, comp)
         counts = f.finish(table, stream)
         size = f.pos
     _fsync_dir(path.parent)
     per_topic = {c.topic: int(n) for c, n in zip(table, counts.tolist(), strict=True)}
-    t_start = int(stream.t[0]) if len(stream.t) else 0
-    t_end = int(stream.t.max()) if len(stream.t) else 0
+    t_start = int(stream.t[0]) - epoch_ns if len(stream.t) else 0
+    t_end = int(stream.t.max()) - epoch_ns if len(stream.t) else 0
     return WriteSummary(
-        path=path, messages_per_topic=per_topic, bytes=size, t_start_ns=t_start, t_end_ns=t_end
+        path=path,
+        messages_per_topic=per_topic,
+        bytes=size,
+        t_start_ns=t_start,
+        t_end_ns=t_end,
+        epoch_ns=epoch_ns,
     )
 
 
@@ -205,15 +248,17 @@ def _channel_table(
     events: Sequence[EventLike],
     pose_t_ns: NDArray[np.int64] | None,
     pose_q_BL: NDArray[np.float64] | None,
+    epoch_ns: int,
 ) -> list[_Channel]:
     """Schemas, channels and message records: toolkit channels, then pose, then events.
 
-    Each channel gets its own schema record (ids count from 1 in this order).
+    Each channel gets its own schema record (ids count from 1 in this order); log
+    times (and the foxglove messages' stamps) are ``epoch_ns + t``.
     """
     out: list[_Channel] = []
     for cd in chans:
         i = len(out) + 1
-        rec = R.message_records(i, cd.t_ns, S.encode_rows(cd.spec, cd.values))
+        rec = R.message_records(i, cd.t_ns + epoch_ns, S.encode_rows(cd.spec, cd.values))
         lengths = np.full(len(cd), rec.shape[1], dtype=np.int64)
         out.append(
             _Channel(
@@ -224,7 +269,7 @@ def _channel_table(
                 S.schema_data(cd.spec),
                 rec.reshape(-1),
                 lengths,
-                cd.t_ns,
+                cd.t_ns + epoch_ns,
             )
         )
     variable: list[tuple[str, Any, NDArray[np.int64], list[bytes]]] = []
@@ -232,19 +277,17 @@ def _channel_table(
         from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
         variable.append(
-            (S.POSE_TOPIC, PoseInFrame, pose_t_ns, F.pose_payloads(pose_t_ns, pose_q_BL))
+            (S.POSE_TOPIC, PoseInFrame, pose_t_ns, F.pose_payloads(pose_t_ns + epoch_ns, pose_q_BL))
         )
     if events:
         from foxglove_schemas_protobuf.Log_pb2 import Log
 
         ev_t = np.array([int(e.t_ns) for e in events], dtype=np.int64)
-        if ev_t.size and ev_t.min() < 0:
-            raise InputError("events: negative t_ns; times are ns since the scenario epoch")
-        variable.append((S.EVENTS_TOPIC, Log, ev_t, F.event_payloads(events)))
+        variable.append((S.EVENTS_TOPIC, Log, ev_t, F.event_payloads(events, ev_t + epoch_ns)))
     for topic, cls, t, payloads in variable:
         i = len(out) + 1
         recs = [
-            R.message_record(i, k, int(tk), p)
+            R.message_record(i, k, int(tk) + epoch_ns, p)
             for k, (tk, p) in enumerate(zip(t.tolist(), payloads, strict=True))
         ]
         out.append(
@@ -256,7 +299,7 @@ def _channel_table(
                 F.schema_data(cls),
                 np.frombuffer(b"".join(recs), dtype=np.uint8),
                 np.fromiter((len(r) for r in recs), dtype=np.int64, count=len(recs)),
-                t,
+                t + epoch_ns,
             )
         )
     return out
@@ -381,14 +424,16 @@ class _McapFile:
         self.pos += len(b)
         return off
 
-    def head(self, table: list[_Channel]) -> None:
+    def head(self, table: list[_Channel], channel_md: Mapping[str, str]) -> None:
         """Magic, header, and the schema and channel records (repeated in the summary)."""
         self.write(R.MAGIC)
         self.write(R.header(S.PROFILE, LIBRARY))
         self.schema_recs = [
             R.schema(c.sid, c.schema_name, "protobuf", c.schema_data) for c in table
         ]
-        self.channel_recs = [R.channel(c.cid, c.sid, c.topic, "protobuf", {}) for c in table]
+        self.channel_recs = [
+            R.channel(c.cid, c.sid, c.topic, "protobuf", channel_md) for c in table
+        ]
         for r in self.schema_recs + self.channel_recs:
             self.write(r)
 
@@ -484,11 +529,13 @@ class _McapFile:
 def _write_metadata(
     f: _McapFile,
     scenario_toml: str | None,
+    epoch_ns: int,
     filter_config: FilterConfig | None,
     user: dict[str, str],
 ) -> None:
     """The metadata records and the scenario attachment (data section, before the chunks)."""
     f.metadata(M.SCENARIO_NAME, M.encode_scenario(scenario_toml))
+    f.metadata(M.TIME_NAME, M.encode_time(epoch_ns))
     if filter_config is not None:
         f.metadata(M.FILTER_NAME, M.encode_filter(filter_config))
     if user:
