@@ -17,13 +17,16 @@ from test_telemetry_fixtures import synthetic_channels, synthetic_events, synthe
 from toolkit import __version__
 from toolkit.config import filter_config, load_scenario
 from toolkit.errors import InputError
+from toolkit.telemetry import metadata as M
 from toolkit.telemetry import reader as R
+from toolkit.telemetry import records as R_
 from toolkit.telemetry import schema as S
 from toolkit.telemetry import writer as W
 from toolkit.telemetry.reader import read_filter_config, read_recording, require_channels
 from toolkit.telemetry.writer import Event, write_recording
 
 DURATION_S = 300.0
+EPOCH_NS = 1_773_964_800_000_000_000  # 2026-03-20T00:00:00Z
 
 
 @pytest.fixture(scope="module")
@@ -42,6 +45,7 @@ def recording(tmp_path_factory):
         pose_t_ns=pt,
         pose_q_BL=pq,
         chunk_size=64 * 1024,
+        epoch_ns=EPOCH_NS,
     )
     summary = write_recording(path, chans, **kw)
     return dict(path=path, chans=chans, pose=(pt, pq), events=ev, sc=sc, kw=kw, summary=summary)
@@ -108,7 +112,7 @@ def test_mcap_library_reads_everything(recording):
     pt, pq = recording["pose"]
     poses = per[S.POSE_TOPIC]
     assert poses[0][2].name == "foxglove.PoseInFrame"
-    np.testing.assert_array_equal([m.log_time for m, _, _ in poses], pt)
+    np.testing.assert_array_equal([m.log_time for m, _, _ in poses], pt + EPOCH_NS)
     got_q = np.array(
         [
             [d.pose.orientation.x, d.pose.orientation.y, d.pose.orientation.z, d.pose.orientation.w]
@@ -117,7 +121,8 @@ def test_mcap_library_reads_everything(recording):
     )
     np.testing.assert_array_equal(got_q, pq)
     assert all(d.frame_id == "lvlh" and d.pose.position.x == 0 for _, d, _ in poses)
-    assert [d.timestamp.seconds * 10**9 + d.timestamp.nanos for _, d, _ in poses] == pt.tolist()
+    stamps = [d.timestamp.seconds * 10**9 + d.timestamp.nanos for _, d, _ in poses]
+    assert stamps == (pt + EPOCH_NS).tolist()
     logs = per[S.EVENTS_TOPIC]
     assert [d.message for _, d, _ in logs] == [e.text for e in recording["events"]]
     assert logs[0][2].name == "foxglove.Log"
@@ -129,7 +134,7 @@ def test_chunked_indexed_summary(recording):
     assert len(summ.chunk_indexes) > 3
     assert all(ci.compression == "zstd" for ci in summ.chunk_indexes)
     assert all(ci.message_index_offsets for ci in summ.chunk_indexes)
-    assert len(summ.metadata_indexes) == 3 and len(summ.attachment_indexes) == 1
+    assert len(summ.metadata_indexes) == 4 and len(summ.attachment_indexes) == 1
     starts = [ci.message_start_time for ci in summ.chunk_indexes]
     assert starts == sorted(starts)
 
@@ -237,12 +242,17 @@ def test_topic_filter_matches_full_read(recording):
 def test_read_filter_config_errors():
     fc = filter_config(load_scenario("paper"))
     md = W.filter_metadata(fc)
+    assert "sigma_n_roll_rad" in md and "sigma_n" not in md  # one key per value
     assert read_filter_config({}) is None
     assert read_filter_config({W.FILTER_METADATA_NAME: md}) == fc
-    with pytest.raises(InputError, match="sigma_n"):
-        read_filter_config({**md, "sigma_n": "1,2"})
+    with pytest.raises(InputError, match="sigma_n_pitch_rad"):
+        read_filter_config({**md, "sigma_n_pitch_rad": "1,2"})
     with pytest.raises(InputError, match="'t_update_s' is missing"):
         read_filter_config({k: v for k, v in md.items() if k != "t_update_s"})
+    legacy = M.encode_filter_legacy(fc)  # the form of recordings written before
+    assert read_filter_config(legacy) == fc
+    with pytest.raises(InputError, match="sigma_n"):
+        read_filter_config({**legacy, "sigma_n": "1,2"})
 
 
 def test_compiled_kernels_match_python_reference():
@@ -261,7 +271,7 @@ def test_compiled_kernels_match_python_reference():
     # record walker on a real chunk: against the mcap library's parse
     chans = synthetic_channels(20.0, rng)
     payloads = S.encode_rows(S.GYRO, chans[S.GYRO.topic].values)
-    recs = W._message_records(4, chans[S.GYRO.topic].t_ns, payloads)
+    recs = R_.message_records(4, chans[S.GYRO.topic].t_ns, payloads)
     buf = np.concatenate(
         [recs.reshape(-1), np.frombuffer(b"\x03" + (5).to_bytes(8, "little") + b"abcde", np.uint8)]
     )
@@ -357,7 +367,22 @@ def test_foxglove_schema_sets_equal_mcap_protobuf_support() -> None:
     from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
     from mcap_protobuf.schema import build_file_descriptor_set
 
-    from toolkit.telemetry.writer import _foxglove_schema
+    from toolkit.telemetry.foxglove import schema_data as _foxglove_schema
 
     for cls in (PoseInFrame, Log):
         assert _foxglove_schema(cls) == build_file_descriptor_set(cls).SerializeToString()
+
+
+def test_reader_does_not_import_the_writer() -> None:
+    """The record layout is shared from telemetry.records; the reader needs nothing of the writer."""
+    import ast
+
+    src = (Path(__file__).resolve().parents[1] / "toolkit" / "telemetry" / "reader.py").read_text()
+    mods = set()
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            mods.add(node.module)
+            mods.update(f"{node.module}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.Import):
+            mods.update(a.name for a in node.names)
+    assert not any(m.startswith("toolkit.telemetry.writer") for m in mods), mods

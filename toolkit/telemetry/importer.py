@@ -122,6 +122,8 @@ def write_result(res: ImportResult, output: Path) -> Any:
         metadata=res.metadata,
         pose_t_ns=res.pose_t_ns,
         pose_q_BL=res.pose_q_BL,
+        # the source's UTC epoch (ns since 1970) of t = 0; 0 when the source has none
+        epoch_ns=res.epoch_ns if res.epoch_ns is not None else 0,
     )
 
 
