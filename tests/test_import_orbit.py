@@ -404,3 +404,46 @@ def test_epoch_utc_must_be_utc(tmp_path):
         data, m = write(tmp_path, df, EULER_MAPPING.replace("2027-03-01T12:00:00Z", bad))
         with pytest.raises(ConfigError, match=r"\[time\]\.epoch_utc .* not an ISO 8601 UTC time"):
             import_file(data, mapping=m, seed=0)
+
+
+def test_the_recording_keeps_the_source_epoch(tmp_path):
+    """MCAP log_time = epoch + t (ns since 1970): viewers show the source's real date."""
+    from mcap.reader import make_reader
+
+    from toolkit.telemetry.reader import read_recording
+
+    df = orbit_table(20.0)
+    data, m = write(tmp_path, df, STAR_MAPPING)
+    out = tmp_path / "o.mcap"
+    assert run_import(data, out, mapping=m, seed=0) == 0
+    rec = read_recording(out)
+    epoch = calendar.timegm((2017, 1, 1, 0, 0, 0)) * NS_PER_S
+    assert rec.epoch_ns == epoch
+    g = rec.channels[GYRO.topic]
+    assert g.t_ns[0] == NS_PER_S // 10  # times inside stay relative to t = 0
+    with open(out, "rb") as fh:
+        first = next(
+            msg.log_time for _, ch, msg in make_reader(fh).iter_messages() if ch.topic == GYRO.topic
+        )
+    assert first == epoch + NS_PER_S // 10
+
+
+def test_the_readme_worked_example_imports(tmp_path):
+    """The README's orbiting-spacecraft mapping, verbatim, on a table with its column names."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    part = readme[readme.index("### Worked example: an orbiting spacecraft") :]
+    toml = part[part.index("```toml\n") + 8 : part.index("```", part.index("```toml\n") + 8)]
+    df = orbit_table(30.0)
+    names = {"gps_ns": "gps_time_ns", "px": "mrp_x", "py": "mrp_y", "pz": "mrp_z"}
+    for a in "xyz":
+        names |= {f"r{a}": f"r{a}_km", f"v{a}": f"v{a}_km_s"}
+    for a in "wxyz":
+        names[f"st{a}"] = f"st_{a}"
+    data, m = write(tmp_path, df.rename(names), toml)
+    res, _ = import_file(data, mapping=m, seed=0)
+    ch = res.channels
+    assert res.exit_code == 0
+    assert len(ch[STAR_TRACKER.topic]) == 61 and len(ch[NAVIGATION.topic]) == 31
+    _, _, q = attitude(ch[TRUTH.topic].t_s)
+    assert _same_rotation(ch[TRUTH.topic].cols("q_BI_x", "q_BI_y", "q_BI_z", "q_BI_w"), q) < 1e-12
+    assert float(res.metadata["import.gyro_range_rad_s"]) == 0.35

@@ -140,3 +140,77 @@ def test_tle_propagation_against_skyfield():
     c_sf = rot.lvlh_dcm(pos.position.m.T, pos.velocity.m_per_s.T)
     ang = Rotation.from_matrix(np.swapaxes(c, -1, -2) @ c_sf).magnitude()
     assert np.max(ang) < 1e-6
+
+
+TLE_MAPPING = f"""
+[time]
+column = "t"
+unit = "s"
+epoch_utc = "2024-01-01T12:00:00Z"
+
+[gyro]
+columns = ["gx", "gy", "gz"]
+unit = "rad/s"
+
+[navigation]
+tle = ["{ISS1}", "{ISS2}"]
+tle_step_s = 2.0
+
+[reference]
+frame = "lvlh"
+euler_columns = ["roll", "pitch", "yaw"]
+
+[attitude_sensor]
+source = "columns"
+columns = ["roll", "pitch", "yaw"]
+
+[filter]
+t_update_s = 1.0
+arw_rad_per_sqrt_s = 1e-6
+rrw_rad_per_s_sqrt_s = 1e-9
+readout_rad = 0.0
+sigma_roll_deg = 0.01
+sigma_pitch_deg = 0.01
+sigma_yaw_deg = 0.01
+initial_sigma_attitude_deg = 1.0
+initial_sigma_bias_deg_s = 0.01
+nis_gate = 25.0
+"""
+
+
+def test_table_with_a_tle_gets_sgp4_navigation(tmp_path):
+    import polars as pl
+
+    from toolkit.errors import ConfigError
+    from toolkit.telemetry.importer import import_file
+    from toolkit.telemetry.schema import NAVIGATION, TRUTH
+
+    n = 301
+    t = np.arange(n) * 0.1 + 10.0  # the first row is 10 s after epoch_utc
+    df = pl.DataFrame(
+        {"t": t, "gx": np.zeros(n), "gy": np.full(n, -1.1e-3), "gz": np.zeros(n)}
+        | {a: np.zeros(n) for a in ("roll", "pitch", "yaw")}
+    )
+    data = tmp_path / "t.parquet"
+    df.write_parquet(data)
+    m = tmp_path / "m.toml"
+    m.write_text(TLE_MAPPING)
+    res, _ = import_file(data, mapping=m, seed=0)
+    nav = res.channels[NAVIGATION.topic]
+    assert res.epoch_ns == unix_ns(2024, 1, 1, 12, 0, 10)
+    np.testing.assert_array_equal(nav.t_ns, np.arange(0, 32, 2) * NS_PER_S)  # covers 0..30 s
+    r, v, _ = propagate_tle(ISS1, ISS2, res.epoch_ns + nav.t_ns)
+    np.testing.assert_array_equal(nav.values, np.column_stack([r, v]))
+    assert "SGP4" in res.metadata["import.navigation"]
+    # the LVLH truth (identity) becomes q_BI = quaternion of C_LI from the TLE orbit
+    tr = res.channels[TRUTH.topic]
+    c_li = rot.lvlh_dcm(*propagate_tle(ISS1, ISS2, res.epoch_ns + tr.t_ns[:1])[:2])
+    np.testing.assert_allclose(
+        rot.quat_to_dcm(tr.cols("q_BI_x", "q_BI_y", "q_BI_z", "q_BI_w")[0]), c_li[0], atol=1e-9
+    )
+    m.write_text(TLE_MAPPING.replace('epoch_utc = "2024-01-01T12:00:00Z"\n', ""))
+    with pytest.raises(ConfigError, match=r"\[navigation\]\.tle needs absolute time"):
+        import_file(data, mapping=m, seed=0)
+    m.write_text(TLE_MAPPING.replace(ISS2, ISS2[:30]))
+    with pytest.raises(ConfigError, match=r"\[navigation\]\.tle is not a usable TLE"):
+        import_file(data, mapping=m, seed=0)
