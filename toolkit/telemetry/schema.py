@@ -9,7 +9,8 @@ the layout (another writer, field order, unknown fields) falls back to the
 protobuf runtime, so foreign but valid encodings still decode.
 
 ``log_time`` (= ``publish_time``) of every message is the sample time in ns
-since the scenario epoch. The field tables below are the documentation of
+since the Unix epoch: the recording's epoch (metadata ``toolkit.time``) plus the
+time since the epoch that :class:`ChannelData` holds. The field tables below are the documentation of
 ``recordings/README.md``.
 """
 
@@ -25,7 +26,7 @@ PACKAGE = "toolkit.telemetry"
 PROFILE = "toolkit"  # MCAP header profile
 METADATA_NAME = "toolkit.scenario"  # metadata record: scenario tables (flattened) + versions
 ATTACHMENT_NAME = "scenario.toml"  # the scenario TOML as an attachment
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"  # 2: log_time is ns since the Unix epoch (toolkit.time)
 
 
 @dataclass(frozen=True, slots=True)
@@ -184,8 +185,27 @@ ACTUATORS = ChannelSpec(
     doc="PID control torque (eq. 37) and wheel momentum.",
 )
 
-#: toolkit channels in recording order
-CHANNELS: tuple[ChannelSpec, ...] = (GYRO, HORIZON, SUN, NAVIGATION, TRUTH, ONBOARD, ACTUATORS)
+STAR_TRACKER = ChannelSpec(
+    topic="/sensors/star_tracker",
+    message="StarTracker",
+    fields=_quat("q_BI", "B rel. I", "measured attitude quaternion q_BI (star tracker)"),
+    rate="the source's star-tracker rate (imports)",
+    doc="Star tracker: attitude of B relative to ECI, scalar-last, with white body-axis noise sigma_n.",
+    required_for_replay=False,
+)
+
+#: toolkit channels in recording order (new channels are appended: the field numbers and the
+#: order of the existing messages stay as they were)
+CHANNELS: tuple[ChannelSpec, ...] = (
+    GYRO,
+    HORIZON,
+    SUN,
+    NAVIGATION,
+    TRUTH,
+    ONBOARD,
+    ACTUATORS,
+    STAR_TRACKER,
+)
 BY_TOPIC: dict[str, ChannelSpec] = {c.topic: c for c in CHANNELS}
 BY_MESSAGE: dict[str, ChannelSpec] = {c.full_name: c for c in CHANNELS}
 
