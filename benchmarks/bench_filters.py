@@ -1,6 +1,6 @@
 """Filter kernels: ns per gyro step, compiled (numba) against a straightforward numpy loop, same run.
 
-    /work/venv/bin/python benchmarks/bench_filters.py [--steps 864000] [--numpy-steps 20000]
+    python benchmarks/bench_filters.py [--steps 864000] [--numpy-steps 20000]
 
 Prints a table: compiled ns/step (whole array), numpy-loop ns/step (same maths,
 per-step numpy 3x3 / 6x6 operations), the speed-up, the DESIGN.md target, and the

@@ -2,7 +2,7 @@
 
 Baseline (same process): the mcap library's ``iter_messages`` over the same file plus
 protobuf ``ParseFromString`` of every toolkit message. Prints seconds, messages/s and
-ratios. Run: ``/work/venv/bin/python benchmarks/bench_io.py [duration_s]``.
+ratios. Run: ``python benchmarks/bench_io.py [duration_s]``.
 """
 
 from __future__ import annotations

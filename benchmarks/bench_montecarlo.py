@@ -1,6 +1,6 @@
 """Monte Carlo throughput: one-orbit runs per minute per core (target >= 60, DESIGN.md).
 
-Run: /work/venv/bin/python benchmarks/bench_montecarlo.py [--runs N]
+Run: python benchmarks/bench_montecarlo.py [--runs N]
 
 Baseline measured in the same process: the serial in-process campaign (one core,
 compiled kernels warm). Then the local process pool with every core and, when

@@ -1,6 +1,6 @@
 """Closed-loop simulator speed (DESIGN.md targets), printed as ratios measured in one run.
 
-    /work/venv/bin/python benchmarks/bench_sim.py [--no-day]
+    python benchmarks/bench_sim.py [--no-day]
 
 * one orbit (5,700 s, 100 Hz dynamics, 10 Hz gyro, 2 Hz control), ideal estimator:
   target <= 2 s, aim <= 0.6 s (Monte Carlo: >= 60 one-orbit runs per minute per core);

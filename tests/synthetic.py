@@ -114,11 +114,14 @@ def make_data(
     meas_offset_s: float = 0.0,
     truth_noise: dict | None = None,
     euler_offset_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    input_axes: np.ndarray | None = None,
 ) -> Synthetic:
     """One seeded run of gyro and attitude-sensor data (noise per ``truth_noise`` or ``cfg``).
 
     ``euler_offset_deg``: mean roll, pitch, yaw of the body about LVLH (the wobble is
     added to it), for attitudes far from Earth pointing (e.g. pitch near 90 deg).
+    ``input_axes``: the gyro's input-axis matrix A (eq. 3): ``phi = A theta + ...``
+    (scale factors on the diagonal, misalignments off it); identity by default.
     """
     noise = dict(sigma_v=cfg.sigma_v, sigma_u=cfg.sigma_u, sigma_e=cfg.sigma_e, sigma_n=cfg.sigma_n)
     if truth_noise:
@@ -148,7 +151,8 @@ def make_data(
     bias = b0 + np.cumsum(alpha, axis=0)  # b_k, k = 1..n
     b_prev = np.vstack([b0, bias[:-1]])
     e = se * rng.normal(size=(n + 1, 3))
-    phi = theta + tg * b_prev + beta + (e[1:] - e[:-1])
+    a = np.eye(3) if input_axes is None else np.asarray(input_axes, dtype=float)
+    phi = theta @ a.T + tg * b_prev + beta + (e[1:] - e[:-1])
     gyro_t = k[1:].astype(np.int64) * tg_ns
 
     n_per = int(round(t_att_s / tg))
@@ -205,6 +209,7 @@ KERNEL_MODULES = (
     "toolkit.estimators.engine",
     "toolkit.estimators.sskf",
     "toolkit.estimators.ekf",
+    "toolkit.estimators.ekf_cal",
 )
 
 

@@ -21,8 +21,7 @@ from toolkit.analysis.covariance import (
 )
 from toolkit.config import filter_config, load_scenario
 from toolkit.errors import ConfigError
-
-steady = pytest.importorskip("toolkit.estimators.steady_state", reason="estimators not landed yet")
+from toolkit.estimators import steady_state as steady  # noqa: E402
 
 
 def _model_md(sv, su, se, sn, t):

@@ -33,11 +33,6 @@ needs_bsk = pytest.mark.skipif(
     reason="Basilisk is not installed (pip install -e '.[validation]'); the full runs are "
     "regenerated with it",
 )
-STAR_XFAIL = pytest.mark.xfail(
-    strict=True,
-    reason="replay has no star-tracker measurement model yet (the lead's inertial-quaternion "
-    "model in the filter engine); remove this mark when it lands",
-)
 
 
 def _truth_q(df: pl.DataFrame) -> np.ndarray:
@@ -142,7 +137,6 @@ def test_lvlh_slice_replays_inside_its_sigma(tmp_path):
         assert np.max(np.abs(e.err_att_rad[late])) < 0.05 * DEG, name
 
 
-@STAR_XFAIL
 def test_star_slice_replays_inside_its_sigma(tmp_path):
     out = tmp_path / "s.mcap"
     assert (
@@ -179,7 +173,7 @@ def _validate(path: Path, mapping: Path, tmp: Path) -> dict:
     rec = tmp / (path.stem + ".mcap")
     assert run_import(path, rec, mapping=mapping, seed=0) == 0
     res = replay_recording(rec, ReplayOptions())
-    return res.summary
+    return res.summary.to_dict()
 
 
 def _check(summary: dict) -> None:
@@ -198,6 +192,5 @@ def test_full_lvlh_run_filters_are_consistent(full_runs, tmp_path):
 
 @pytest.mark.slow
 @needs_bsk
-@STAR_XFAIL
 def test_full_star_tracker_run_filters_are_consistent(full_runs, tmp_path):
     _check(_validate(full_runs / "basilisk_star.parquet", DATA / "star.toml", tmp_path))

@@ -408,7 +408,6 @@ def test_parse_mapping_defaults():
 
 
 def test_run_import_writes_a_recording_and_leaves_the_input_alone(tmp_path, capsys):
-    pytest.importorskip("toolkit.telemetry.writer")
     data, m = write(tmp_path, make_table(600), mapping_text(), "csv")
     digest = hashlib.sha256(data.read_bytes()).hexdigest()
     out = tmp_path / "rec.mcap"
@@ -439,7 +438,6 @@ def test_run_import_refuses_to_overwrite_the_input(tmp_path):
 
 
 def test_cli_exit_codes_and_one_line_errors(tmp_path, capsys):
-    pytest.importorskip("toolkit.telemetry.writer")
     from toolkit.cli import main
 
     data, m = write(tmp_path, make_table(300), mapping_text(), "csv")

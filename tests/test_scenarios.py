@@ -89,7 +89,8 @@ def test_user_file_can_build_on_a_named_scenario(tmp_path):
 
 
 def test_eclipse_scenario_simulated_shadow_matches_geometry():
-    sim = pytest.importorskip("toolkit.sim.closed_loop", reason="simulator not in this checkout")
+    from toolkit.sim import closed_loop as sim
+
     s = load_scenario("eclipse", scenario={"duration_s": 4800.0})
     out = sim.simulate(s)
     truth = out.channels["/truth/state"]

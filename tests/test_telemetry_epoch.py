@@ -146,8 +146,8 @@ def test_recording_before_format_2_replays(tmp_path) -> None:
     ref = replay_recording(GOLDEN, ReplayOptions(rrd_path=None, progress=False))
     assert res.exit_code == ref.exit_code == 0
     for f in ("sskf", "ekf"):
-        for ax, v in res.summary["filters"][f]["rms_error_deg"].items():
-            assert v == pytest.approx(ref.summary["filters"][f]["rms_error_deg"][ax], rel=1e-6)
+        for ax, v in res.summary.filters[f].stats.rms_error_deg.to_dict().items():
+            assert v == pytest.approx(ref.summary.filters[f].stats.rms_error_deg[ax], rel=1e-6)
 
 
 def test_simulate_uses_the_scenario_epoch(tmp_path) -> None:

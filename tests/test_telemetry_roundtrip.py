@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import re
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -307,13 +306,10 @@ def test_readme_documents_every_field():
 
 
 def _rerun() -> str:
-    exe = shutil.which("rerun")
-    if exe:
-        return exe
-    cand = Path("/work/venv/bin/rerun")
-    if cand.exists():
-        return str(cand)
-    pytest.skip("the rerun CLI is not installed")
+    # the rerun CLI ships with rerun-sdk, a core dependency: missing is a failure, not a skip
+    from toolkit.viz.view import rerun_executable
+
+    return rerun_executable()
 
 
 def test_rerun_mcap_info_and_convert(recording, tmp_path):

@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-rr = pytest.importorskip("rerun")
+import rerun as rr  # noqa: E402 - a core dependency: a failed import fails the suite
 
 from toolkit import DEG, HOUR, NS_PER_S  # noqa: E402
 from toolkit.errors import ToolkitError  # noqa: E402

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from toolkit import DEG
+from toolkit import DEG, MILLIRAD, PPM
 from toolkit.errors import ConfigError
 
 # --- value checks ---------------------------------------------------------------------------
@@ -201,6 +201,12 @@ class EstimatorSettings:
     initial_sigma_attitude_deg: float = _f(_POS)
     initial_sigma_bias_deg_s: float = _f(_POS)
     nis_gate: float = _f(_POS)
+    # the calibrating EKF (ekf-cal): prior 1 sigma of the gyro scale factors and
+    # misalignments, and their random walks (0 = constants)
+    initial_sigma_scale_factor_ppm: float = field(default=1000.0, metadata={"check": _POS})
+    initial_sigma_misalignment_mrad: float = field(default=2.0, metadata={"check": _POS})
+    scale_factor_rw_ppm_per_sqrt_s: float = field(default=0.0, metadata={"check": _NONNEG})
+    misalignment_rw_mrad_per_sqrt_s: float = field(default=0.0, metadata={"check": _NONNEG})
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -266,6 +272,12 @@ class FilterConfig:
     initial_sigma_bias_rad_s: float
     nis_gate: float
     lpf_cutoff_hz: float = 1.0
+    # the calibrating EKF (ekf-cal): prior 1 sigma of the gyro scale factors (1) and
+    # misalignments (rad), and their random walks (per sqrt(s)); zero walk = constants
+    initial_sigma_scale_factor: float = 1.0e-3
+    initial_sigma_misalignment_rad: float = 2.0e-3
+    scale_factor_rw_per_sqrt_s: float = 0.0
+    misalignment_rw_rad_per_sqrt_s: float = 0.0
 
     def __post_init__(self) -> None:
         def bad(name: str, what: str) -> ConfigError:
@@ -278,6 +290,8 @@ class FilterConfig:
             "initial_sigma_bias_rad_s",
             "nis_gate",
             "lpf_cutoff_hz",
+            "initial_sigma_scale_factor",
+            "initial_sigma_misalignment_rad",
         )
         for name in positive:
             v = getattr(self, name)
@@ -291,6 +305,8 @@ class FilterConfig:
             "sigma_v",
             "sigma_u",
             "sigma_e",
+            "scale_factor_rw_per_sqrt_s",
+            "misalignment_rw_rad_per_sqrt_s",
         ):
             v = getattr(self, name)
             if (
@@ -343,6 +359,10 @@ class FilterConfig:
         initial_sigma_bias_deg_s: float,
         nis_gate: float,
         lpf_cutoff_hz: float = 1.0,
+        initial_sigma_scale_factor_ppm: float = 1000.0,
+        initial_sigma_misalignment_mrad: float = 2.0,
+        scale_factor_rw_ppm_per_sqrt_s: float = 0.0,
+        misalignment_rw_mrad_per_sqrt_s: float = 0.0,
     ) -> FilterConfig:
         """From the unit-suffixed keys of a scenario's ``[estimator]`` or a mapping's
         ``[filter]`` table (the one conversion from file units to SI)."""
@@ -357,6 +377,10 @@ class FilterConfig:
             initial_sigma_bias_rad_s=initial_sigma_bias_deg_s * DEG,
             nis_gate=nis_gate,
             lpf_cutoff_hz=lpf_cutoff_hz,
+            initial_sigma_scale_factor=initial_sigma_scale_factor_ppm * PPM,
+            initial_sigma_misalignment_rad=initial_sigma_misalignment_mrad * MILLIRAD,
+            scale_factor_rw_per_sqrt_s=scale_factor_rw_ppm_per_sqrt_s * PPM,
+            misalignment_rw_rad_per_sqrt_s=misalignment_rw_mrad_per_sqrt_s * MILLIRAD,
         )
 
 

@@ -61,47 +61,95 @@ def lvlh_at(
     return c, ok
 
 
+def replay_channels(channels: Mapping[str, ChannelData]) -> tuple[str, ...]:
+    """The channels a replay of these channels needs: the gyro, an attitude sensor (horizon
+    and sun sensors, or a star tracker), and navigation wherever angles are relative to LVLH."""
+    need = [schema.GYRO.topic]
+    has_st = len(channels.get(schema.STAR_TRACKER.topic, ())) > 0
+    has_hor = len(channels.get(schema.HORIZON.topic, ())) > 0
+    if has_hor or not has_st:
+        need.append(schema.HORIZON.topic)
+    if has_hor or len(channels.get(schema.NAVIGATION.topic, ())) > 0:
+        need.append(schema.NAVIGATION.topic)
+    if has_st:
+        need.append(schema.STAR_TRACKER.topic)
+    return tuple(need)
+
+
 def filter_inputs_from_channels(
     channels: Mapping[str, ChannelData], *, notes: list[str] | None = None
 ) -> FilterInputs:
     """Build the filters' inputs from the sensor and navigation channels only.
 
-    Measurement epochs are the union of horizon- and sun-sensor times; an axis
-    without a sample at an epoch is NaN (yaw in eclipse). Epochs outside the
-    navigation span are dropped and counted in ``notes``.
+    Measurement epochs are the union of horizon-, sun-sensor and star-tracker times. An
+    Euler axis without a sample at an epoch is NaN (yaw in eclipse). A star-tracker sample
+    makes its epoch a quaternion measurement (relative to ECI: no navigation needed); where
+    horizon angles share that epoch they are not used (counted in ``notes``). Euler epochs
+    outside the navigation span are dropped and counted in ``notes``.
     """
     notes = notes if notes is not None else []
     gyro = channels[schema.GYRO.topic]
-    hor = channels[schema.HORIZON.topic]
-    nav = channels[schema.NAVIGATION.topic]
+    hor = channels.get(schema.HORIZON.topic)
+    nav = channels.get(schema.NAVIGATION.topic)
     sun = channels.get(schema.SUN.topic)
-    t_sun = sun.t_ns if sun is not None else np.zeros(0, dtype=np.int64)
-    t_meas = np.union1d(hor.t_ns, t_sun)
+    star = channels.get(schema.STAR_TRACKER.topic)
+    empty = np.zeros(0, dtype=np.int64)
+    t_hor = hor.t_ns if hor is not None else empty
+    t_sun = sun.t_ns if sun is not None else empty
+    t_star = star.t_ns if star is not None else empty
+    t_meas = np.union1d(np.union1d(t_hor, t_sun), t_star)
     euler = np.full((len(t_meas), 3), np.nan)
-    ih = np.searchsorted(t_meas, hor.t_ns)
-    euler[ih, 0] = hor.col("roll_rad")
-    euler[ih, 1] = hor.col("pitch_rad")
+    if hor is not None and len(hor):
+        ih = np.searchsorted(t_meas, hor.t_ns)
+        euler[ih, 0] = hor.col("roll_rad")
+        euler[ih, 1] = hor.col("pitch_rad")
     if sun is not None and len(sun):
         euler[np.searchsorted(t_meas, sun.t_ns), 2] = sun.col("yaw_rad")
-    c_li, ok = lvlh_at(nav, t_meas)
-    if not ok.all():
-        notes.append(
-            f"{int((~ok).sum())} attitude-sensor epochs outside the navigation span were not used"
+    quat = None
+    is_q = np.zeros(len(t_meas), bool)
+    if star is not None and len(star):
+        quat = np.full((len(t_meas), 4), np.nan)
+        iq = np.searchsorted(t_meas, star.t_ns)
+        quat[iq] = star.cols("q_BI_x", "q_BI_y", "q_BI_z", "q_BI_w")
+        is_q[iq] = True
+        both = is_q & np.isfinite(euler).any(axis=1)
+        if both.any():
+            notes.append(
+                f"{int(both.sum())} epochs have a star-tracker sample and sensor angles: the "
+                "star tracker is used there"
+            )
+        euler[is_q] = np.nan
+    if nav is not None and len(nav):
+        c_li, ok = lvlh_at(nav, t_meas)
+        init = rot.lvlh_dcm(
+            nav.cols("r_x_m", "r_y_m", "r_z_m")[0], nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")[0]
         )
-    if len(nav) == 0:
+    elif quat is not None:
+        # star tracker only, no orbit: nothing is relative to LVLH; L is taken as ECI
+        c_li, ok = (
+            np.broadcast_to(np.eye(3), (len(t_meas), 3, 3)).copy(),
+            np.ones(len(t_meas), bool),
+        )
+        init = np.eye(3)
+        notes.append("no navigation: the star tracker's ECI frame stands in for LVLH in the views")
+    else:
         raise InputError(
             f"channel {schema.NAVIGATION.topic} has no samples; replay needs navigation"
         )
-    init = rot.lvlh_dcm(
-        nav.cols("r_x_m", "r_y_m", "r_z_m")[0], nav.cols("v_x_m_s", "v_y_m_s", "v_z_m_s")[0]
-    )
+    # quaternion samples need no navigation; Euler samples outside its span cannot be used
+    keep = ok | is_q
+    if not keep.all():
+        notes.append(
+            f"{int((~keep).sum())} attitude-sensor epochs outside the navigation span were not used"
+        )
     return FilterInputs(
         gyro_t_ns=gyro.t_ns,
         gyro_dtheta_B_rad=gyro.cols("dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad"),
-        meas_t_ns=t_meas[ok],
-        meas_euler_BL_rad=euler[ok],
-        meas_C_LI=c_li[ok],
+        meas_t_ns=t_meas[keep],
+        meas_euler_BL_rad=euler[keep],
+        meas_C_LI=c_li[keep],
         init_C_LI=init,
+        meas_q_BI=None if quat is None else quat[keep],
     )
 
 

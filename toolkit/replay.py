@@ -24,11 +24,8 @@ from toolkit.config import FilterConfig
 from toolkit.errors import EXIT_DAMAGED, EXIT_OK, ConfigError
 from toolkit.estimators.filters import DEFAULT_FILTERS, FILTERS, run_filters
 from toolkit.estimators.types import FilterInputs, FilterOutput
-from toolkit.inputs import filter_inputs_from_channels, filter_settings
+from toolkit.inputs import filter_inputs_from_channels, filter_settings, replay_channels
 from toolkit.report import print_summary
-from toolkit.telemetry import schema
-
-REQUIRED = (schema.GYRO.topic, schema.HORIZON.topic, schema.NAVIGATION.topic)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -63,7 +60,7 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     path = Path(path)
     check_request(path, opts)
     data = read_recording(path)
-    require_channels(data, REQUIRED)
+    require_channels(data, replay_channels(data.channels))
     notes: list[str] = []
     inputs = filter_inputs_from_channels(data.channels, notes=notes)
     cfg = filter_settings(

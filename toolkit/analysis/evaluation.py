@@ -67,8 +67,11 @@ def evaluate_filter(
     t_eval, idx = t_eval[keep], idx[keep]
     q_est = out.q_BI[idx]
     c_est = rot.quat_to_dcm(q_est)
-    nav = channels[schema.NAVIGATION.topic]
-    c_li, ok_nav = lvlh_at(nav, t_eval)
+    nav = channels.get(schema.NAVIGATION.topic)
+    if nav is not None and len(nav):
+        c_li, ok_nav = lvlh_at(nav, t_eval)
+    else:  # a star tracker without an orbit: Euler angles relative to ECI
+        c_li, ok_nav = np.broadcast_to(np.eye(3), (len(t_eval), 3, 3)), np.ones(len(t_eval), bool)
     est_euler = np.full((len(t_eval), 3), np.nan)
     if ok_nav.any():
         est_euler[ok_nav] = rot.dcm_to_euler321(c_est[ok_nav] @ np.swapaxes(c_li[ok_nav], -1, -2))

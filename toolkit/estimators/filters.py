@@ -9,12 +9,13 @@ from __future__ import annotations
 from toolkit.config import FilterConfig
 from toolkit.errors import ConfigError
 from toolkit.estimators.ekf import EKF
+from toolkit.estimators.ekf_cal import EKF_CAL
 from toolkit.estimators.runner import FilterSpec, run_filter
 from toolkit.estimators.sskf import SSKF
 from toolkit.estimators.types import FilterInputs, FilterOutput
 
 #: every filter, in drawing order
-FILTERS: dict[str, FilterSpec] = {s.name: s for s in (SSKF, EKF)}
+FILTERS: dict[str, FilterSpec] = {s.name: s for s in (SSKF, EKF, EKF_CAL)}
 #: what replay runs when no --filters flag is given
 DEFAULT_FILTERS: tuple[str, ...] = ("sskf", "ekf")
 

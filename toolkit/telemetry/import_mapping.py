@@ -70,7 +70,11 @@ table is used; unknown tables and keys are refused):
     (sigma_v), ``rrw_rad_per_s_sqrt_s`` (sigma_u), ``readout_rad`` (sigma_e),
     ``sigma_roll_deg``/``sigma_pitch_deg``/``sigma_yaw_deg`` (sigma_n per body axis, deg),
     ``initial_sigma_attitude_deg`` (deg), ``initial_sigma_bias_deg_s`` (deg/s),
-    ``nis_gate`` (chi-square, 1 dof), ``lpf_cutoff_hz`` (Hz, default 1).
+    ``nis_gate`` (chi-square, 1 dof), ``lpf_cutoff_hz`` (Hz, default 1); for the
+    calibrating EKF (``--filters ...,ekf-cal``): ``initial_sigma_scale_factor_ppm`` (ppm,
+    default 1000), ``initial_sigma_misalignment_mrad`` (mrad, default 2),
+    ``scale_factor_rw_ppm_per_sqrt_s`` (ppm/sqrt(s), default 0: constant),
+    ``misalignment_rw_mrad_per_sqrt_s`` (mrad/sqrt(s), default 0).
     ``t_gyro_s`` is the median gyro period of the data.
 
 ``[ros2]`` (MCAP)  ``imu_topic``, ``reference_topic`` (str; default: the only
@@ -193,6 +197,11 @@ class FilterMap:
     initial_sigma_bias_deg_s: float = _k(check="positive")
     nis_gate: float = _k(check="positive")
     lpf_cutoff_hz: float = _k(1.0, check="positive")
+    # the calibrating EKF (ekf-cal): priors and random walks of the gyro calibration
+    initial_sigma_scale_factor_ppm: float = _k(1000.0, check="positive")
+    initial_sigma_misalignment_mrad: float = _k(2.0, check="positive")
+    scale_factor_rw_ppm_per_sqrt_s: float = _k(0.0, check="nonneg")
+    misalignment_rw_mrad_per_sqrt_s: float = _k(0.0, check="nonneg")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -54,6 +54,10 @@ FILTER_KEYS: dict[str, tuple[str, ...]] = {
     "initial_sigma_bias_rad_s": ("initial_sigma_bias_rad_s",),
     "nis_gate": ("nis_gate",),
     "lpf_cutoff_hz": ("lpf_cutoff_hz",),
+    "initial_sigma_scale_factor": ("initial_sigma_scale_factor",),
+    "initial_sigma_misalignment_rad": ("initial_sigma_misalignment_rad",),
+    "scale_factor_rw_per_sqrt_s": ("scale_factor_rw_per_sqrt_s",),
+    "misalignment_rw_rad_per_sqrt_s": ("misalignment_rw_rad_per_sqrt_s",),
 }
 #: the key that marks the keyed form (its version; absent in the legacy form)
 FILTER_FORMAT_KEY = "format"
