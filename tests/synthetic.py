@@ -263,6 +263,7 @@ OUTPUT_FIELDS = (
     "nis",
     "nis_dof",
     "rejected",
+    "reset",
     "cov_post",
 )
 

@@ -117,6 +117,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         output=Path(args.output),
         rrd_path=Path(args.rrd) if args.rrd else None,
         progress=not args.quiet,
+        filters=tuple(f.strip() for f in args.filters.split(",") if f.strip()),
     )
 
 
@@ -148,7 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("recording", help="input .mcap")
     sp.add_argument("-o", "--output", default=None, help="output .rrd (default: beside the input)")
     sp.add_argument(
-        "--filters", default="sskf,ekf", help="comma-separated: sskf, ekf (default: both)"
+        "--filters",
+        default="sskf,ekf",
+        help="comma-separated: sskf, ekf, ekf-cal (the calibrating EKF); default sskf,ekf",
     )
     sp.add_argument("--t-update", type=float, default=None, help="correction interval T_up (s)")
     sp.add_argument("--parquet", default=None, help="write the per-filter table (Parquet)")
@@ -219,6 +222,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=int, default=None, help="local worker processes (default: cores)"
     )
     sp.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")
+    sp.add_argument(
+        "--filters",
+        default="sskf,ekf",
+        help="comma-separated: sskf, ekf, ekf-cal (default sskf,ekf)",
+    )
     sp.add_argument("-o", "--output", required=True, help="per-run metrics (Parquet)")
     sp.add_argument("--rrd", default=None, help="ensemble RMS vs mean sigma to a .rrd")
     sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

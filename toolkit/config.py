@@ -167,6 +167,10 @@ class Control:
     natural_period_s: float = _f(_POS)
     integral_ratio: float = _f(_NONNEG)
     command_euler_deg: tuple[float, float, float]
+    #: slew schedule: rows [t_s, roll_deg, pitch_deg, yaw_deg], each command held from its
+    #: time on (the constant command before the first row); repeated every slew_repeat_s > 0
+    slews_deg: tuple[tuple[float, float, float, float], ...] = ()
+    slew_repeat_s: float = field(default=0.0, metadata={"check": _NONNEG})
     lpf_enabled: bool
     lpf_cutoff_hz: float = _f(_POS)
     max_torque_Nm: float = _f(_NONNEG)
@@ -558,6 +562,16 @@ def _check_scenario(s: Scenario, where: str) -> None:
         )
     if np.linalg.norm(s.sun.direction_I) == 0:
         raise ConfigError(f"{where}: [sun].direction_I must be a non-zero vector")
+    slew_t = [row[0] for row in s.control.slews_deg]
+    if any(t < 0 for t in slew_t) or any(b <= a for a, b in zip(slew_t, slew_t[1:], strict=False)):
+        raise ConfigError(
+            f"{where}: [control].slews_deg times must be >= 0 and strictly increasing, got {slew_t}"
+        )
+    if s.control.slew_repeat_s > 0 and slew_t and slew_t[-1] >= s.control.slew_repeat_s:
+        raise ConfigError(
+            f"{where}: [control].slews_deg times must be shorter than slew_repeat_s "
+            f"({s.control.slew_repeat_s:g} s), got {slew_t[-1]:g} s"
+        )
     for i, (t0, t1) in enumerate(s.sun.sun_sensor_outages_s):
         if not t1 > t0:
             raise ConfigError(f"{where}: [sun].sun_sensor_outages_s[{i}] must have t1 > t0")

@@ -21,7 +21,7 @@ from toolkit.analysis.summarize import summarize
 from toolkit.analysis.summary import ReplaySummary
 from toolkit.analysis.tables import filter_table
 from toolkit.config import FilterConfig
-from toolkit.errors import EXIT_DAMAGED, EXIT_OK, ConfigError
+from toolkit.errors import EXIT_DAMAGED, EXIT_INCONSISTENT, EXIT_OK, ConfigError
 from toolkit.estimators.filters import DEFAULT_FILTERS, FILTERS, run_filters
 from toolkit.estimators.types import FilterInputs, FilterOutput
 from toolkit.inputs import filter_inputs_from_channels, filter_settings, replay_channels
@@ -81,11 +81,19 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
         evaluations=evals,
         inputs=inputs,
         filter_config=cfg,
-        tables={n: filter_table(n, evals[n], outputs[n], inputs) for n in outputs},
-        exit_code=EXIT_DAMAGED if data.report.damaged else EXIT_OK,
+        tables={n: filter_table(n, evals[n], outputs[n], inputs, data.epoch_ns) for n in outputs},
+        exit_code=exit_code(summary, data),
     )
     write_outputs(result, data, opts)
     return result
+
+
+def exit_code(summary: ReplaySummary, data: Any) -> int:
+    """4 when the filters could not follow the data (the outputs are still written: they show
+    why), else 3 when the input was damaged, else 0."""
+    if not summary.consistency.get("ok", True):
+        return EXIT_INCONSISTENT
+    return EXIT_DAMAGED if data.report.damaged else EXIT_OK
 
 
 def check_request(path: Path, opts: ReplayOptions) -> None:

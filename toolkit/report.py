@@ -70,6 +70,49 @@ def _consistency_line(summary: ReplaySummary, sep: str) -> list[str]:
     ]
 
 
+def warning_lines(summary: ReplaySummary) -> list[str]:
+    """What no clean-looking table may hide: the filters lost the data, a filter is
+    overconfident (which axis, by how much, against which bound), attitude resets."""
+    out = []
+    c = summary.consistency
+    if not c.get("ok", True):
+        out.append(f"the filters could not follow the data: {c.get('why', '')}")
+    for f in summary.filters.values():
+        for key, v in f.overconfident.items():
+            if key == "nis":
+                out.append(
+                    f"{f.label} is overconfident: mean NIS {v['mean']:.3g} against "
+                    f"{v['dof']:.3g} dof, above its bound {v['bound']:.3g} ({v['rule']})"
+                )
+            else:
+                out.append(
+                    f"{f.label} is overconfident in {key}: RMS/σ {v['rms_over_sigma']:.2f}, "
+                    f"above its bound {v['bound']:.2f} ({v['rule']})"
+                )
+        if f.resets:
+            out.append(
+                f"{f.label}: attitude reset {f.resets} time(s) after the gate rejected every "
+                "axis for several epochs"
+            )
+    return out
+
+
+def calibration_lines(summary: ReplaySummary) -> list[str]:
+    out = []
+    for f in summary.filters.values():
+        if not f.calibration:
+            continue
+        parts = [
+            f"{k.removesuffix('_ppm').removesuffix('_mrad')} {v['estimate']:+.0f}±{v['sigma']:.0f}"
+            + (" ppm" if k.endswith("_ppm") else "")
+            if k.endswith("_ppm")
+            else f"{k.removesuffix('_mrad')} {v['estimate']:+.3f}±{v['sigma']:.3f} mrad"
+            for k, v in f.calibration.items()
+        ]
+        out.append(f"{f.label} calibration (estimate ± 1σ): " + ", ".join(parts))
+    return out
+
+
 def summary_markdown(summary: ReplaySummary) -> str:
     w = summary.steady_state_window_s or (0.0, 0.0)
     lines = [
@@ -84,6 +127,10 @@ def summary_markdown(summary: ReplaySummary) -> str:
     lines += ["| " + " | ".join(r) + " |" for r in summary_rows(summary)]
     lines.append("")
     lines += [f"- {line}" for line in _consistency_line(summary, " ")]
+    lines += [f"- {line}" for line in calibration_lines(summary)]
+    warnings = warning_lines(summary)
+    if warnings:
+        lines += ["", "## Warnings", ""] + [f"- **{w}**" for w in warnings]
     inp = summary.input
     lines.append(
         f"- input: {inp.messages:,} messages, {inp.lost_messages:,} lost, damaged: {inp.damaged}"
@@ -110,6 +157,16 @@ def print_summary(result: Any) -> None:
     c.print(t)
     for line in _consistency_line(s, " "):
         c.print(line)
+    for line in calibration_lines(s):
+        c.print(line)
+    for line in warning_lines(s):
+        c.print(f"[bold red]WARNING: {line}[/]")
+    if not s.consistency.get("ok", True):
+        # the one-line verdict on stderr as well: scripts that keep only stderr see it
+        Console(stderr=True).print(
+            f"toolkit: the filters could not follow the data: {s.consistency.get('why', '')}",
+            soft_wrap=True,
+        )
     inp = s.input
     if inp.damaged or inp.lost_messages or inp.issues:
         n = inp.lost_messages

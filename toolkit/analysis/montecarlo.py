@@ -14,6 +14,7 @@ completion order (tests check ``df.equals`` between serial and Dask).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -33,7 +34,8 @@ from toolkit.config import Scenario
 from toolkit.errors import ConfigError, ToolkitError
 
 F64 = NDArray[np.float64]
-FILTERS: tuple[str, str] = ("sskf", "ekf")
+#: the filters a campaign runs unless told otherwise
+FILTERS: tuple[str, ...] = ("sskf", "ekf")
 
 __all__ = [
     "CampaignResult",
@@ -68,8 +70,11 @@ class CampaignResult:
     ``metrics``: one row per (run, filter); columns ``run``, ``filter``, the
     dispersed initial conditions, ``rms_error_deg_{axis}``, ``sigma_deg_{axis}``,
     ``within_1sigma_{axis}``, ``within_3sigma_{axis}``, ``transient_s_{axis}``,
-    ``nees_mean``, ``nis_mean``, ``rejected_measurements``, ``window_t0_s``,
-    ``steady_state``.
+    ``nees_mean`` (6 dof: attitude and bias), ``nees_att_mean`` (3 dof), ``bias_z2_mean``
+    (the bias half: mean over axes and samples of (e_b / sigma_b)^2, 1 for a consistent
+    filter), ``nis_mean``, ``rejected_measurements``, ``window_t0_s``, ``steady_state``;
+    for a calibrating filter ``cal_z_{name}``: (estimate - truth) / sigma of each
+    calibration state at the end of the run.
     ``ensemble``: one row per (filter, t_s): ``rms_error_rad_{axis}`` = RMS over
     runs of the error at t, ``mean_sigma_rad_{axis}`` = mean over runs of the
     reported sigma at t, ``runs`` = runs with a finite error there.
@@ -159,6 +164,7 @@ def _rows(
 ) -> list[dict[str, Any]]:
     """Metrics rows of one run; both filters scored over the same steady-state window."""
     wins = [steady_state_window(t_s, err[f], sigma[f]) for f in err]
+    # every filter over the same window: the latest settling of them all
     steady = all(w is not None for w in wins)
     if steady:
         t0 = max(w[0] for w in wins)  # type: ignore[index]
@@ -184,6 +190,16 @@ def _rows(
             {f"transient_s_{ax}": (math.nan if v is None else float(v)) for ax, v in tr.items()}
         )
         row["nees_mean"] = s.nees_mean
+        for key in ("nees", "nees_att"):
+            v = ex.get(key)
+            if v is not None:  # NEES at sensor epochs in the window
+                vt = np.asarray(v)[(ex["nees_t_s"] >= t0) & np.isfinite(v)]
+                row[f"{key}_mean"] = float(vt.mean()) if vt.size else math.nan
+        if "err_bias" in ex:  # the bias half of the state: (e_b / sigma_b)^2, expectation 1
+            z2 = (ex["err_bias"][m] / ex["sigma_bias"][m]) ** 2
+            row["bias_z2_mean"] = float(np.mean(z2)) if z2.size else math.nan
+        for name, z in ex.get("cal_z", {}).items():
+            row[f"cal_z_{name}"] = float(z)
         nis = ex.get("nis")
         if nis is not None:  # NIS over the window only
             tm = ex["meas_t_s"]
@@ -198,14 +214,17 @@ def _rows(
     return rows
 
 
-def run_one(scenario: Scenario, i: int, base_seed: int) -> RunResult:
-    """Run ``i`` of a campaign: disperse, simulate, replay through SSKF and EKF, score."""
+def run_one(
+    scenario: Scenario, i: int, base_seed: int, filters: tuple[str, ...] = FILTERS
+) -> RunResult:
+    """Run ``i`` of a campaign: disperse, simulate, replay through the filters, score."""
     from toolkit.analysis.evaluation import evaluate_filter
-    from toolkit.estimators.ekf import run_ekf
-    from toolkit.estimators.sskf import run_sskf
+    from toolkit.config import filter_config
+    from toolkit.estimators.filters import run_filters
     from toolkit.flight import make_onboard
     from toolkit.inputs import filter_inputs_from_channels
     from toolkit.sim.closed_loop import simulate
+    from toolkit.sim.sensors import GyroParams
 
     t_wall = time.perf_counter()
     ss = np.random.SeedSequence([int(base_seed), int(i)])
@@ -215,13 +234,10 @@ def run_one(scenario: Scenario, i: int, base_seed: int) -> RunResult:
     ch = sim.channels
     inputs = filter_inputs_from_channels(ch)
     # the filters keep the nominal noise model: a dispersed sensor is a mismatch they must live with
-    from toolkit.config import filter_config
-
     cfg = filter_config(scenario)
     err, sigma, extra = {}, {}, {}
     t_s = None
-    for name, runner in (("sskf", run_sskf), ("ekf", run_ekf)):
-        out = runner(inputs, cfg)[0]
+    for name, out in run_filters(inputs, cfg, filters).items():
         ev = evaluate_filter(out, ch, inputs)
         t_s = ev.t_ns * 1e-9
         err[name] = np.asarray(ev.err_att_rad, dtype=np.float64)
@@ -231,10 +247,28 @@ def run_one(scenario: Scenario, i: int, base_seed: int) -> RunResult:
             "nis_dof": out.nis_dof,
             "rejected": out.rejected,
             "meas_t_s": inputs.meas_t_ns * 1e-9,
+            "nees": ev.nees,
+            "nees_att": ev.nees_att,
+            "nees_t_s": None if ev.nees_t_ns is None else ev.nees_t_ns * 1e-9,
+            "err_bias": ev.err_bias_rad_s,
+            "sigma_bias": ev.sigma_bias_rad_s,
         }
+        if out.calibration is not None:
+            extra[name]["cal_z"] = calibration_z(out, np.asarray(GyroParams.from_scenario(sc).A))
     assert t_s is not None
     rows = _rows(i, draws, t_s, err, sigma, extra)
     return RunResult(i, rows, t_s, err, sigma, time.perf_counter() - t_wall)
+
+
+def calibration_z(out: Any, a_true: F64) -> dict[str, float]:
+    """(estimate - truth) / sigma of each calibration state at the end of a run."""
+    from toolkit.estimators.ekf_cal import CALIBRATION_NAMES, MISALIGNMENT_INDEX
+
+    truth = [a_true[i, i] - 1.0 for i in range(3)] + [a_true[r, c] for r, c in MISALIGNMENT_INDEX]
+    est, sig = out.calibration[-1], out.calibration_sigma[-1]
+    return {
+        n: float((e - t) / s) for n, e, t, s in zip(CALIBRATION_NAMES, est, truth, sig, strict=True)
+    }
 
 
 def toy_run(scenario: Scenario, i: int, base_seed: int) -> RunResult:
@@ -327,6 +361,7 @@ def run_campaign(
     scheduler: str | None = None,
     progress: bool = False,
     run_fn: Callable[[Scenario, int, int], RunResult] | None = None,
+    filters: tuple[str, ...] = FILTERS,
 ) -> CampaignResult:
     """Run ``runs`` seeded runs of ``scenario`` and assemble the tables.
 
@@ -335,14 +370,19 @@ def run_campaign(
     uses that cluster through ``distributed.Client``; otherwise a local
     ``ProcessPoolExecutor`` (spawn context) with ``workers`` processes
     (default: CPU count), or in-process when ``workers == 1``. ``run_fn`` (a
-    module-level function, for pickling) replaces :func:`run_one`.
+    module-level function, for pickling) replaces :func:`run_one`; ``filters`` names the
+    filters each run replays (``sskf``, ``ekf``, ``ekf-cal``).
     """
     if runs < 1:
         raise ConfigError(f"--runs must be >= 1, got {runs}")
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     seed = int(scenario.scenario.seed if base_seed is None else base_seed)
-    fn = run_fn or run_one
+    from toolkit.estimators.filters import spec
+
+    for f in filters:
+        spec(f)  # an unknown name fails before any run
+    fn = run_fn or functools.partial(run_one, filters=tuple(filters))
     results: dict[int, RunResult] = {}
     t0 = time.perf_counter()
     with _progress(runs, progress) as prog:
@@ -426,6 +466,8 @@ def print_campaign(res: CampaignResult) -> None:
         title=f"Monte Carlo '{res.scenario}': {res.runs} runs, base seed {res.base_seed}, "
         f"{res.wall_s:.1f} s wall"
     )
+    from toolkit.estimators.filters import label
+
     for c in (
         "filter",
         "axis",
@@ -436,12 +478,11 @@ def print_campaign(res: CampaignResult) -> None:
         "transient (s)",
     ):
         tab.add_column(c, justify="right")
-    for f in FILTERS:
-        if f not in set(res.metrics["filter"].to_list()):
-            continue
+    names = list(dict.fromkeys(res.metrics["filter"].to_list()))
+    for f in names:
         for ax, v in res.pooled(f).items():
             tab.add_row(
-                f,
+                label(f),
                 ax,
                 f"{v['rms_error_deg']:.5f}",
                 f"{v['sigma_deg']:.5f}",
@@ -449,7 +490,24 @@ def print_campaign(res: CampaignResult) -> None:
                 f"{100 * v['within_1sigma']:.1f} %",
                 f"{v['transient_mean_s']:.0f}",
             )
-    Console().print(tab)
+    con = Console()
+    con.print(tab)
+    for f in names:
+        m = res.metrics.filter(pl.col("filter") == f)
+        parts = []
+        for col, what, dof in (
+            ("nees_mean", "mean NEES", 6),
+            ("nees_att_mean", "attitude NEES", 3),
+            ("bias_z2_mean", "bias (e_b/σ_b)²", 1),
+        ):
+            if col in m.columns and m[col].is_not_null().any():
+                parts.append(f"{what} {float(np.nanmean(m[col].to_numpy())):.3f} (expect {dof})")
+        zc = [c for c in m.columns if c.startswith("cal_z_") and m[c].is_not_null().all()]
+        if zc:
+            z = np.abs(m.select(zc).to_numpy().astype(float))
+            parts.append(f"calibration within 3σ: {100 * np.mean(z < 3):.1f} % of {z.size}")
+        if parts:
+            con.print(f"{label(f)}: " + ", ".join(parts))
 
 
 def run_montecarlo_cli(
@@ -461,6 +519,7 @@ def run_montecarlo_cli(
     output: Path,
     rrd_path: Path | None,
     progress: bool,
+    filters: tuple[str, ...] = FILTERS,
 ) -> int:
     """``toolkit montecarlo``: campaign -> Parquet (per run) + NAME.ensemble.parquet [+ .rrd]."""
     output = Path(output)
@@ -468,7 +527,9 @@ def run_montecarlo_cli(
         raise ToolkitError(
             f"{output}: directory {output.parent} does not exist; create it or choose another -o"
         )
-    res = run_campaign(scenario, runs, workers=workers, scheduler=scheduler, progress=progress)
+    res = run_campaign(
+        scenario, runs, workers=workers, scheduler=scheduler, progress=progress, filters=filters
+    )
     _atomic_parquet(res.metrics, output)
     _atomic_parquet(res.ensemble, ensemble_path(output))
     if rrd_path is not None:

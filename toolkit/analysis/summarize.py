@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from toolkit import AXES, DEG, NS_PER_S, __version__
-from toolkit.analysis import metrics, windows
+from toolkit import AXES, DEG, MILLIRAD, NS_PER_S, PPM, __version__
+from toolkit.analysis import health, metrics, windows
 from toolkit.analysis.evaluation import FilterEvaluation
 from toolkit.analysis.summary import Axes3, FilterSummary, InputSummary, ReplaySummary
 from toolkit.config import FilterConfig
@@ -83,6 +83,13 @@ def summarize(
             ss = sskf_params_and_steady_state(cfg)[1]
             post = Axes3.of(np.sqrt(ss.p_theta_post) / DEG)
             prior = Axes3.of(np.sqrt(ss.p_theta_prior) / DEG)
+        over = health.overconfidence(
+            e.t_ns[m] * 1e-9,
+            None if e.err_att_rad is None else e.err_att_rad[m],
+            e.sigma_att_rad[m],
+            o.nis[meas_in_win],
+            o.nis_dof[meas_in_win],
+        )
         filters[n] = FilterSummary(
             name=n,
             label=label(n),
@@ -92,7 +99,13 @@ def summarize(
             eclipse_recovery_s=sel.recovery.get(n),
             analytic_sigma_post_deg=post,
             analytic_sigma_prior_deg=prior,
+            overconfident=over,
+            calibration=calibration_summary(o),
+            resets=0 if o.reset is None else int(np.count_nonzero(o.reset)),
         )
+    verdict = health.gross_check(outputs, inputs)
+    epoch_ns = int(getattr(data, "epoch_ns", 0) or 0)
+    start_ns = int(inputs.gyro_t_ns[0]) if len(inputs.gyro_t_ns) else 0
     dt_eval = np.median(np.diff(t_eval_s)) if len(t_eval_s) > 1 else 0.0
     return ReplaySummary(
         recording=str(path),
@@ -108,7 +121,39 @@ def summarize(
         eclipse_time_s=float(np.sum(eclipse) * dt_eval),
         filters=filters,
         input=input_summary(data, notes),
+        consistency=verdict.to_dict(),
+        epoch_utc=utc_text(epoch_ns),
+        start_utc=utc_text(epoch_ns + start_ns),
+        start_s=start_ns * 1e-9,
     )
+
+
+def utc_text(t_ns: int) -> str:
+    """ISO 8601 UTC text of ns since the Unix epoch (to the microsecond)."""
+    import datetime as dt
+
+    t = dt.datetime(1970, 1, 1, tzinfo=dt.UTC) + dt.timedelta(microseconds=t_ns // 1000)
+    return t.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def calibration_summary(o: FilterOutput) -> dict[str, dict[str, float]] | None:
+    """The calibration at the end of the run, scale factors in ppm and misalignments in mrad."""
+    if o.calibration is None or len(o.calibration) == 0:
+        return None
+    from toolkit.estimators.ekf_cal import CALIBRATION_NAMES
+
+    out = {}
+    for j, name in enumerate(CALIBRATION_NAMES):
+        unit, key = (
+            (PPM, name + "_ppm")
+            if name.startswith("scale")
+            else (MILLIRAD, name.removesuffix("_rad") + "_mrad")
+        )
+        out[key] = {
+            "estimate": float(o.calibration[-1, j] / unit),
+            "sigma": float(o.calibration_sigma[-1, j] / unit),
+        }
+    return out
 
 
 def input_summary(data: Any, notes: list[str]) -> InputSummary:

@@ -96,6 +96,13 @@ class FilterSummary:
     eclipse_recovery_s: dict[str, float | None] | None = None
     analytic_sigma_post_deg: Axes3 | None = None
     analytic_sigma_prior_deg: Axes3 | None = None
+    #: what breaks its bound (analysis.health.overconfidence); empty when consistent
+    overconfident: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: calibration estimate and 1 sigma at the end (calibrating filters): name (with unit) ->
+    #: {"estimate", "sigma"}
+    calibration: dict[str, dict[str, float]] | None = None
+    #: attitude resets after the gate rejected every axis for several epochs
+    resets: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         d = self.stats.to_dict()
@@ -110,6 +117,10 @@ class FilterSummary:
             v = getattr(self, key)
             if v is not None:
                 d[key] = v.to_dict()
+        d["overconfident"] = {k: dict(v) for k, v in self.overconfident.items()}
+        if self.calibration is not None:
+            d["calibration"] = {k: dict(v) for k, v in self.calibration.items()}
+        d["resets"] = self.resets
         return d
 
 
@@ -163,12 +174,21 @@ class ReplaySummary:
     eclipse_time_s: float
     filters: dict[str, FilterSummary]
     input: InputSummary
+    #: could the filters follow the data (analysis.health.gross_check); False: exit code 4
+    consistency: dict[str, Any] = field(default_factory=lambda: {"ok": True, "why": ""})
+    #: the recording's epoch (its t = 0) and the first sample, ISO 8601 UTC
+    epoch_utc: str = "1970-01-01T00:00:00Z"
+    start_utc: str | None = None
+    start_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         w = self.steady_state_window_s
         return {
             "recording": self.recording,
             "toolkit_version": self.toolkit_version,
+            "epoch_utc": self.epoch_utc,
+            "start_utc": self.start_utc,
+            "start_s": self.start_s,
             "duration_s": self.duration_s,
             "truth": self.truth,
             "steady_state_window_s": [float(w[0]), float(w[1])] if w else None,
@@ -176,6 +196,7 @@ class ReplaySummary:
             "statistics_samples": self.statistics_samples,
             "t_update_s": self.t_update_s,
             "eclipse_time_s": self.eclipse_time_s,
+            "consistency": dict(self.consistency),
             "filters": {n: f.to_dict() for n, f in self.filters.items()},
             "input": self.input.to_dict(),
         }

@@ -3,7 +3,8 @@
 Columns (SI units; radians unless a name says otherwise), one row per evaluation time
 (truth times, or sensor epochs without truth):
 
-    filter, t_ns, t_s
+    filter, t_ns, t_s                                ns and s since the recording's epoch
+    utc                                              the same instant, UTC (Datetime, ns)
     est_{axis}_rad, sigma_{axis}_rad                 estimated Euler angles B rel. L, 1 sigma
     bias_{x,y,z}_rad_s, sigma_bias_{x,y,z}_rad_s     gyro-bias estimate and its 1 sigma
     err_{axis}_rad, err_bias_{x,y,z}_rad_s           errors against truth (with truth)
@@ -12,6 +13,9 @@ Columns (SI units; radians unless a name says otherwise), one row per evaluation
     nis, nis_dof, correction, innovation_{axis}_rad, rejected_{axis}
                                                      at sensor epochs (null elsewhere)
     nees, nees_att                                   6-dof and 3-dof NEES (with truth)
+    cal_{name}, cal_sigma_{name}                     calibration estimate and 1 sigma
+                                                     (calibrating filters; names of
+                                                     estimators.ekf_cal.CALIBRATION_NAMES)
 """
 
 from __future__ import annotations
@@ -27,13 +31,14 @@ from toolkit.estimators.types import FilterInputs, FilterOutput
 
 
 def filter_table(
-    name: str, e: FilterEvaluation, o: FilterOutput, inputs: FilterInputs
+    name: str, e: FilterEvaluation, o: FilterOutput, inputs: FilterInputs, epoch_ns: int = 0
 ) -> pl.DataFrame:
     """Long-format table of one filter on the evaluation grid (module docstring)."""
     cols: dict[str, Any] = {
         "filter": [name] * len(e.t_ns),
         "t_ns": e.t_ns,
         "t_s": e.t_ns * 1e-9,
+        "utc": pl.Series("utc", e.t_ns + np.int64(epoch_ns)).cast(pl.Datetime("ns", "UTC")),
     }
     for i, ax in enumerate(AXES):
         cols[f"est_{ax}_rad"] = e.est_euler_BL_rad[:, i]
@@ -45,6 +50,14 @@ def filter_table(
             cols[f"err_bias_{'xyz'[i]}_rad_s"] = e.err_bias_rad_s[:, i]
     for c, k in zip("xyzw", range(4), strict=True):
         cols[f"q_BI_{c}"] = e.q_BI[:, k]
+    if o.calibration is not None and len(o.calibration):
+        # the calibration after each sensor epoch, held on the evaluation grid
+        from toolkit.estimators.ekf_cal import CALIBRATION_NAMES
+
+        j = np.clip(np.searchsorted(inputs.meas_t_ns, e.t_ns, side="right") - 1, 0, None)
+        for k, cname in enumerate(CALIBRATION_NAMES):
+            cols[f"cal_{cname}"] = o.calibration[j, k]
+            cols[f"cal_sigma_{cname}"] = o.calibration_sigma[j, k]
     if e.err_angle_rad is not None:
         cols["err_angle_rad"] = e.err_angle_rad
     df = pl.DataFrame(cols)

@@ -29,6 +29,13 @@ Corrections (eq. 31)
     once: ``C(+) = (I + [eps_hat x]) C(-)``, ``b_hat -= db_hat``.
 Initialisation
     The engine's; then ``P = diag(initial_sigma_attitude^2 I, initial_sigma_bias^2 I)``.
+Recovery from a lost lock
+    When the gate rejects every observed axis at :data:`RESET_AFTER_GATED_EPOCHS`
+    consecutive correction epochs, the estimate has left its own covariance (e.g. a gyro
+    dropout hid a fast turn): the attitude is reset to the measurement (the whole residual
+    applied as an exact rotation), the attitude covariance to its initial value, the bias
+    kept. The sample is flagged in ``FilterOutput.reset`` and the summary counts it; the
+    filter never goes on rejecting everything silently.
 Gyro gaps
     The bridged time propagates the covariance with ``Phi(g)``, ``Q(g)`` plus the
     variance of the bridging rate times ``g^2`` on the attitude.
@@ -49,9 +56,12 @@ from toolkit.config import FilterConfig
 from toolkit.estimators import engine as E
 from toolkit.estimators.measurements import KIND_NADIR, Observation
 from toolkit.estimators.runner import FilterSpec, FilterState, initial_state, run_filter
-from toolkit.estimators.state import Common, GyroRows, Hooks, KState, MeasRows
+from toolkit.estimators.state import I_GATED_RUN, Common, GyroRows, Hooks, KState, MeasRows
 from toolkit.estimators.types import F64, FilterInputs, FilterOutput
-from toolkit.rotations import load9, mul9, orthonormalize9, small_rotation9, store9
+from toolkit.rotations import load9, mul9, orthonormalize9, rotvec_to_dcm9, small_rotation9, store9
+
+#: consecutive correction epochs with every observed axis gated before the attitude is reset
+RESET_AFTER_GATED_EPOCHS = 5
 
 
 class EkfParams(NamedTuple):
@@ -328,6 +338,32 @@ def update(
     return xh, dof
 
 
+@njit(cache=True)
+def gate_watch(
+    st: KState, n: int, p0_att: float, obs: Observation, dof: int, m: int, mo: MeasRows
+) -> None:
+    """Count epochs where the gate rejected every observed axis; after
+    :data:`RESET_AFTER_GATED_EPOCHS` of them reset the attitude to the measurement and its
+    covariance to the initial value (module docstring), keeping the bias."""
+    if dof > 0:
+        st.i[I_GATED_RUN] = 0
+        return
+    st.i[I_GATED_RUN] += 1
+    if st.i[I_GATED_RUN] < RESET_AFTER_GATED_EPOCHS:
+        return
+    st.i[I_GATED_RUN] = 0
+    r = obs.r
+    # r ~ nu - eps: rotate the estimate by the whole residual, exactly (it may be large)
+    store9(st.C, 0, orthonormalize9(mul9(rotvec_to_dcm9(r[0], r[1], r[2]), load9(st.C, 0))))
+    p = st.P
+    for a in range(3):
+        for b in range(n):
+            p[n * a + b] = 0.0
+            p[n * b + a] = 0.0
+        p[(n + 1) * a] = p0_att
+    mo.reset[m] = True
+
+
 @njit(cache=True, inline="always")
 def apply_att_bias(st: KState, xh: F64) -> None:
     """C_true = exp([eps x]) C_hat: remove the estimated error; b_hat -= estimated bias error."""
@@ -408,6 +444,7 @@ def correct(
     xh, dof = update(st.P, 6, cp, fp.gate, obs, m, mo)
     if dof > 0:
         apply_att_bias(st, xh)
+    gate_watch(st, 6, fp.p0_att, obs, dof, m, mo)
 
 
 @njit(cache=True, inline="always")

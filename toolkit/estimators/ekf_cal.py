@@ -274,6 +274,7 @@ def correct(
         for j in range(N_CAL):
             st.cal[j] -= xh[6 + j]
         update_ainv(st)
+    EKF_.gate_watch(st, N, fp.p0_att, obs, dof, m, mo)
 
 
 @njit(cache=True, inline="always")

@@ -282,6 +282,7 @@ def clear_meas_row(mo: MeasRows, m: int) -> None:
         mo.innov[m, i] = np.nan
         mo.isig[m, i] = np.nan
         mo.rejected[m, i] = False
+    mo.reset[m] = False
     mo.nis[m] = np.nan
     mo.dof[m] = 0
     mo.used[m] = False

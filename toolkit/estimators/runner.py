@@ -180,6 +180,7 @@ def run_filter(
         nis=mo.nis,
         nis_dof=mo.dof,
         rejected=mo.rejected,
+        reset=mo.reset,
         cov_post=mo.cov,
         calibration=mo.cal if spec.n_cal else None,
         calibration_sigma=mo.cal_sigma if spec.n_cal else None,

@@ -46,7 +46,7 @@ class KState(NamedTuple):
     P      (n*n,) covariance of the error state (EKF n = 6, EKF-cal n = 15, SSKF n = 0)
     work   (w,)  a filter's own scratch (the calibrating EKF's propagation blocks)
     f      (2,)  floats: F_GAP, F_RD_PENDING
-    i      (11,) ints: I_* below
+    i      (12,) ints: I_* below
     """
 
     C: F64
@@ -75,7 +75,8 @@ I_NEXT_DUE = 5  # next correction epoch (ns)
 I_T_CORR = 6  # 3: last correction per axis (ns)
 I_T_INIT = 9  # time of the initialising measurement (ns)
 I_NSTEP = 10  # gyro steps since the last re-orthonormalisation of C_hat
-N_I = 11
+I_GATED_RUN = 11  # consecutive correction epochs whose every observed axis the gate rejected
+N_I = 12
 
 #: re-orthonormalise C_hat every this many gyro steps: the second-order increment of eq. 8
 #: is orthonormal only to O(|theta|^4 / 4) (C C^T = I + [t x]^4 / 4), which at bench rates
@@ -91,6 +92,7 @@ def new_state(n_cov: int, n_work: int = 0) -> KState:
     i[I_FLAG] = 0
     i[I_HAS_RATE] = 0
     i[I_NSTEP] = 0
+    i[I_GATED_RUN] = 0
     return KState(
         C=np.zeros(9),
         b=np.zeros(3),
@@ -176,7 +178,8 @@ class GyroRows(NamedTuple):
 
 class MeasRows(NamedTuple):
     """Per attitude sample: used (M,), innov (M,3), isig (M,3), nis (M,), dof (M,),
-    rejected (M,3), cov (M,6,6), cal (M,k), cal_sigma (M,k) (k = 0 unless calibrating)."""
+    rejected (M,3), reset (M,), cov (M,6,6), cal (M,k), cal_sigma (M,k) (k = 0 unless
+    calibrating)."""
 
     used: NDArray[np.bool_]
     innov: F64
@@ -184,6 +187,7 @@ class MeasRows(NamedTuple):
     nis: F64
     dof: I64
     rejected: NDArray[np.bool_]
+    reset: NDArray[np.bool_]
     cov: F64
     cal: F64
     cal_sigma: F64
@@ -205,6 +209,7 @@ def alloc_rows(n: int, m: int, n_cal: int) -> tuple[GyroRows, MeasRows]:
             nis=np.empty(m),
             dof=np.zeros(m, dtype=np.int64),
             rejected=np.zeros((m, 3), dtype=np.bool_),
+            reset=np.zeros(m, dtype=np.bool_),
             cov=np.zeros((m, 6, 6)),
             cal=np.zeros((m, n_cal)),
             cal_sigma=np.zeros((m, n_cal)),

@@ -79,6 +79,8 @@ class FilterOutput:
       nis                (M,)      sum over used axes of (r_i / sigma_i)^2 (NaN where no axis used)
       nis_dof            (M,)      number of axes used
       rejected           (M, 3)    the innovation gate rejected that axis
+      reset              (M,)      the attitude was reset to this sample's measurement after
+                                   the gate had rejected every axis for several epochs
       cov_post           (M, 6, 6) covariance of [attitude error (B), bias error] after the
                                    sample (SSKF: its analytic steady-state blocks)
       calibration        (M, 9) | None  gyro calibration estimate after the sample (the
@@ -101,5 +103,6 @@ class FilterOutput:
     nis_dof: NDArray[np.int64]
     rejected: B
     cov_post: F64
+    reset: B | None = None
     calibration: F64 | None = None
     calibration_sigma: F64 | None = None

@@ -40,7 +40,7 @@ from toolkit.config import Scenario
 from toolkit.errors import EXIT_BUG, ConfigError, ToolkitError
 from toolkit.rotations import dcm_to_quat, euler321_to_dcm, quat_to_dcm
 from toolkit.sim import kernels as K
-from toolkit.sim.control import control_params
+from toolkit.sim.control import command_schedule, control_params
 from toolkit.sim.onboard import IdealEstimator, OnboardEstimate, OnboardEstimator
 from toolkit.sim.orbit import orbit_params, orbit_state
 from toolkit.sim.sensors import GyroParams, attitude_sensor_noise, gyro_errors
@@ -335,8 +335,11 @@ def simulate(
             ctrl_truth,
             onboard_out,
             act,
+            cmd_t,
+            cmd_e,
         )
 
+    cmd_t, cmd_e = command_schedule(s)
     bar = _progress_bar(progress, n_tick, s.scenario.name)
     try:
         if type(onboard) is IdealEstimator:

@@ -50,7 +50,8 @@ PF_MAXTQ = 33  # 1: torque limit per axis (N m); 0 = none
 PF_H = 34  # 1: dynamics step (s)
 PF_TCTRL = 35  # 1: control period (s)
 PF_ORBIT = 36  # 7: orbit parameters, see ORB_* below
-PF_SIZE = 43
+PF_CMD_REPEAT = 43  # 1: period of the slew schedule (s); 0 = the schedule is not repeated
+PF_SIZE = 44
 
 # orbit parameter vector (7,): circular orbit, RAAN drifting linearly (J2)
 ORB_A = 0  # semi-major axis (m)
@@ -377,13 +378,14 @@ def attitude_sensor_array(C_BL: np.ndarray, nu: np.ndarray, out: np.ndarray) -> 
 def pid_torque(
     euler_hat: np.ndarray,
     omega_hat: np.ndarray,
+    cmd: np.ndarray,
     integ: np.ndarray,
     pf: np.ndarray,
     out: np.ndarray,
 ) -> None:
     """PID torque ``g = J (a_p e + a_i int(e) + a_d w_err)`` (N m, body), in place.
 
-    ``e = wrap(theta_com - theta_hat)`` (3-2-1 Euler angles of B rel. L);
+    ``e = wrap(theta_com - theta_hat)`` (3-2-1 Euler angles of B rel. L, ``cmd`` = theta_com);
     ``w_err = w_com - w_hat`` with ``w_com = C_BL_hat (0, -n, 0)``: the LVLH
     rate in body axes, so ``w_err = -omega_BL_hat`` and the derivative term
     damps the rate relative to LVLH (MODEL.md: omega_BL = omega_BI - C_BL omega_LI).
@@ -401,7 +403,7 @@ def pid_torque(
     u = np.empty(3)
     e = np.empty(3)
     for i in range(3):
-        e[i] = wrap_pi(pf[PF_CMD + i] - euler_hat[i])
+        e[i] = wrap_pi(cmd[i] - euler_hat[i])
         w_com = -n * C[3 * i + 1]
         u[i] = a_p * e[i] + a_i * (integ[i] + e[i] * t_ctrl) + a_d * (w_com - omega_hat[i])
     lim = pf[PF_MAXTQ]
@@ -497,6 +499,28 @@ def initial_samples(
 
 
 @njit(cache=True)
+def command_at(
+    t_s: float, pf: np.ndarray, cmd_t: np.ndarray, cmd_e: np.ndarray, out: np.ndarray
+) -> None:
+    """The commanded Euler angles (rad) at ``t_s``: the slew schedule's last entry at or before
+    ``t_s`` (modulo its period when repeated), the constant command before the first entry."""
+    for i in range(3):
+        out[i] = pf[PF_CMD + i]
+    n = cmd_t.shape[0]
+    if n == 0:
+        return
+    rep = pf[PF_CMD_REPEAT]
+    tt = t_s % rep if rep > 0.0 else t_s
+    k = -1
+    for i in range(n):
+        if cmd_t[i] <= tt:
+            k = i
+    if k >= 0:
+        for i in range(3):
+            out[i] = cmd_e[k, i]
+
+
+@njit(cache=True)
 def run_ticks(
     j0: int,
     j1: int,
@@ -519,8 +543,13 @@ def run_ticks(
     ctrl_truth: np.ndarray,
     onboard: np.ndarray,
     act: np.ndarray,
+    cmd_t: np.ndarray,
+    cmd_e: np.ndarray,
 ) -> None:
     """Control ticks ``j0 <= j < j1``: torque from ``onboard[j]``, then dynamics to ``t_{j+1}``.
+
+    The command at tick j is the slew schedule's (``cmd_t`` (K,) s, ``cmd_e`` (K, 3) rad;
+    :func:`command_at`), or the constant command when the schedule is empty.
 
     With ``ideal`` the estimate is the truth at the tick (``ctrl_truth[j]``),
     copied into ``onboard[j]``; otherwise the caller wrote ``onboard[j]``.
@@ -546,13 +575,21 @@ def run_ticks(
     A = pf[PF_A : PF_A + 9].copy().reshape(3, 3)
     orb = pf[PF_ORBIT : PF_ORBIT + ORB_SIZE].copy()
     tq = np.empty(3)
+    cmd = np.empty(3)
+    t_ctrl = pf[PF_TCTRL]
     k1, k2, k3, k4, xt = np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX)
     for j in range(j0, j1):
         if ideal:
             for c in range(OB_SIZE):
                 onboard[j, c] = ctrl_truth[j, c]
+        command_at(j * t_ctrl, pf, cmd_t, cmd_e, cmd)
         pid_torque(
-            onboard[j, OB_EULER : OB_EULER + 3], onboard[j, OB_OMEGA : OB_OMEGA + 3], integ, pf, tq
+            onboard[j, OB_EULER : OB_EULER + 3],
+            onboard[j, OB_OMEGA : OB_OMEGA + 3],
+            cmd,
+            integ,
+            pf,
+            tq,
         )
         for i in range(3):
             act[j, i] = tq[i]
