@@ -158,14 +158,15 @@ def print_summary(result: Any) -> None:
     for line in _consistency_line(s, " "):
         c.print(line)
     for line in calibration_lines(s):
-        c.print(line)
+        c.print(line, markup=False)
     for line in warning_lines(s):
-        c.print(f"[bold red]WARNING: {line}[/]")
+        c.print(f"WARNING: {line}", style="bold red", markup=False)
     if not s.consistency.get("ok", True):
         # the one-line verdict on stderr as well: scripts that keep only stderr see it
         Console(stderr=True).print(
             f"toolkit: the filters could not follow the data: {s.consistency.get('why', '')}",
             soft_wrap=True,
+            markup=False,
         )
     inp = s.input
     if inp.damaged or inp.lost_messages or inp.issues:
@@ -174,8 +175,9 @@ def print_summary(result: Any) -> None:
             f"{n:,}" if inp.lost_messages_exact else f"at least {n:,} (the damage hides the rest)"
         )
         extra = f", {inp.lost_bytes:,} bytes unreadable" if inp.lost_bytes else ""
-        c.print(f"[yellow]input: {lost} messages lost{extra}; damaged: {inp.damaged}[/]")
+        c.print(f"input: {lost} messages lost{extra}; damaged: {inp.damaged}", style="yellow")
         for line in inp.damage + inp.issues:
-            c.print(f"  [yellow]- {line}[/]")
+            # file names and mapping keys carry brackets: never read them as markup
+            c.print(f"  - {line}", style="yellow", markup=False)
     if result.rrd_path is not None:
         c.print(f"wrote {result.rrd_path}  (view: toolkit view {result.rrd_path})")

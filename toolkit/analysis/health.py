@@ -124,20 +124,36 @@ def diagnose(inputs: FilterInputs, max_pairs: int = 2000) -> str:
         th_m = rot.dcm_to_rotation_vector(c[b] @ np.swapaxes(c[a], -1, -2))
         ia = np.searchsorted(t_g, t_m[a], side="right") - 1
         ib = np.searchsorted(t_g, t_m[b], side="right") - 1
+        inside = (ia >= 0) & (t_m[a] >= inputs.gyro_t_ns[0]) & (t_m[b] <= inputs.gyro_t_ns[-1])
+        th_m, ia, ib = th_m[inside], ia[inside], ib[inside]
         th_g = cum[ib] - cum[ia]  # small steps: the sum of increments is the rotation vector
         nm = np.linalg.norm(th_m, axis=1)
         ng = np.linalg.norm(th_g, axis=1)
-        moving = (nm > 1.0 * DEG) | (ng > 1.0 * DEG)
+        # pairs over which the sensor saw the body turn (its scale is trusted; a gyro bias in
+        # a wrong unit would make every pair look like motion)
+        moving = nm > 1.0 * DEG
         if np.count_nonzero(moving) >= 10:
             break
     else:
-        return (
-            "the body hardly turns in this record, so frames and units cannot be told apart "
-            "from the data; check the time column's unit and the attitude's frame."
-        )
+        moving = ng > 1.0 * DEG
+        if np.count_nonzero(moving) < 10:
+            return (
+                "the body hardly turns in this record, so frames and units cannot be told "
+                "apart from the data; check the time column's unit and the attitude's frame."
+            )
     nm, ng, th_m, th_g = nm[moving], ng[moving], th_m[moving], th_g[moving]
-    ratio = float(np.median(ng / np.maximum(nm, 1e-12)))
-    cosang = float(np.median(np.sum(th_m * th_g, axis=1) / np.maximum(nm * ng, 1e-300)))
+    # the motion that varies between pairs carries the comparison (a gyro bias over the lag is
+    # a constant and drops out with the mean); where the motion is steady (a constant turn,
+    # e.g. with the orbit) the whole rotation is compared
+    dm = th_m - th_m.mean(axis=0)
+    dg = th_g - th_g.mean(axis=0)
+    if np.sqrt(np.mean(np.sum(dm * dm, axis=1))) < 0.5 * DEG:
+        dm, dg = th_m, th_g
+    var_m, var_g, cov = float(np.sum(dm * dm)), float(np.sum(dg * dg)), float(np.sum(dm * dg))
+    cosang = cov / math.sqrt(var_m * var_g) if var_m * var_g > 0 else 0.0
+    # the scale: var_g / cov is unbiased by the sensor's noise (which only the sensor side
+    # carries, and which would shrink cov / var_m); with the axes unrelated, the RMS ratio
+    ratio = var_g / abs(cov) if abs(cosang) >= 0.5 else math.sqrt(var_g / max(var_m, 1e-300))
     rate_g = float(np.median(ng)) / (lag * _median_dt(t_m)) / DEG
     rate_m = float(np.median(nm)) / (lag * _median_dt(t_m)) / DEG
     seen = f"(the gyro turns {rate_g:.3g} deg/s, the attitude sensor {rate_m:.3g} deg/s)"
@@ -149,7 +165,8 @@ def diagnose(inputs: FilterInputs, max_pairs: int = 2000) -> str:
     ):
         if abs(math.log(ratio / factor)) < math.log(1.3):
             return f"{what} {seen}."
-    if rate_m < 0.2 * rate_g and rate_g > 0.01:
+    # the sensor holds still while the gyro turns at an orbit's (or the Earth's) rate
+    if rate_m < 0.2 * rate_g and 0.002 < rate_g < 0.2:
         return (
             f"the measured attitude hardly turns while the gyro does {seen}: the attitude is "
             "probably relative to a rotating frame (LVLH) that the navigation does not "
@@ -159,7 +176,7 @@ def diagnose(inputs: FilterInputs, max_pairs: int = 2000) -> str:
         if cosang < 0.5:
             return (
                 f"the gyro and the attitude sensor turn at the same rate but about different "
-                f"axes (median cos {cosang:.2f}) {seen}: an axis order, a sign or a frame "
+                f"axes (correlation {cosang:.2f}) {seen}: an axis order, a sign or a frame "
                 "differs between them (quaternion order wxyz/xyzw, the body axes, or "
                 "quaternion_frame reference_rel_body vs body_rel_reference)."
             )
@@ -169,7 +186,7 @@ def diagnose(inputs: FilterInputs, max_pairs: int = 2000) -> str:
         )
     return (
         f"the gyro and the attitude sensor disagree by a factor {ratio:.3g} in rotation {seen}; "
-        "check the gyro's unit and scale, and the time column's unit."
+        "check the gyro's unit and scale ([gyro].unit) and the time column's unit ([time].unit)."
     )
 
 
