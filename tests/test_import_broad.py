@@ -117,3 +117,60 @@ def test_full_trial_replay_bias_and_attitude(tmp_path):
         assert np.all(np.abs(b - REST_BIAS_DEG_S) < 0.1), name
         rms = r.summary.filters[name].stats.rms_error_deg
         assert max(rms.values()) < 1.0, (name, rms)
+
+
+def _least_squares_input_axes(df_path: Path, lag_s: float) -> np.ndarray:
+    """The gyro's input-axis matrix A (phi = A theta) fitted by least squares against the body
+    rates the optical reference's consecutive attitudes imply, the gyro moved by ``lag_s``: an
+    estimate made without any filter, to hold the calibrating filter's against."""
+    import polars as pl
+    from scipy.spatial.transform import Rotation
+
+    df = pl.read_parquet(df_path)
+    t = df["time_s"].to_numpy()
+    g = df.select("imu_gyr_x", "imu_gyr_y", "imu_gyr_z").to_numpy()
+    q = df.select("opt_quat_x", "opt_quat_y", "opt_quat_z", "opt_quat_w").to_numpy()
+    ok = np.all(np.isfinite(q), axis=1)
+    r = Rotation.from_quat(q[ok])
+    tt = t[ok]
+    w_ref = (r[:-1].inv() * r[1:]).as_rotvec() / np.diff(tt)[:, None]
+    t_mid = 0.5 * (tt[1:] + tt[:-1])
+    gl = np.column_stack([np.interp(t_mid + lag_s, t, g[:, i]) for i in range(3)])
+    use = (np.linalg.norm(gl, axis=1) > 0.5) & (np.diff(tt) < 0.01)
+    bias = REST_BIAS_DEG_S * DEG
+    # w_ref = M (w_gyro - b), A = M^-1: the regressor is the gyro, whose noise is far below that
+    # of the reference's finite differences (the other way round, that noise would shrink A)
+    m_t, *_ = np.linalg.lstsq(gl[use] - bias, w_ref[use], rcond=None)
+    return np.linalg.inv(m_t.T)
+
+
+@pytest.mark.slow
+@needs_full
+def test_full_trial_calibrating_filter_is_consistent_and_agrees_with_a_fit(tmp_path):
+    """Issue 11 on the real trial: the calibrating filter's RMS/sigma lies in [0.6, 1.5] on
+    every axis and its mean NIS within 30 % of its dof, while the SSKF and the EKF are flagged
+    overconfident; its calibration agrees, within 3 sigma, with a least-squares fit of the
+    gyro to the optical reference (no filter involved)."""
+    from toolkit.estimators.ekf_cal import CALIBRATION_NAMES, MISALIGNMENT_INDEX
+    from toolkit.replay import ReplayOptions, replay_recording
+    from toolkit.telemetry.importer import run_import
+
+    out = tmp_path / "b.mcap"
+    assert run_import(FULL, out, mapping="broad", seed=0) == 0
+    r = replay_recording(out, ReplayOptions(filters=("sskf", "ekf", "ekf-cal")))
+    cal = r.summary.filters["ekf-cal"]
+    ratio = {
+        a: cal.stats.rms_error_deg[a] / cal.stats.sigma_deg[a] for a in ("roll", "pitch", "yaw")
+    }
+    assert all(0.6 <= v <= 1.5 for v in ratio.values()), ratio
+    assert abs(cal.stats.nis_mean / cal.stats.nis_dof_mean - 1.0) < 0.3
+    # the stricter chi-square check may still flag an axis, but never by RMS/sigma 1.5
+    assert all(v["rms_over_sigma"] <= 1.5 for k, v in cal.overconfident.items() if k != "nis")
+    assert "nis" not in cal.overconfident
+    for name in ("sskf", "ekf"):
+        assert {"roll", "pitch", "yaw", "nis"} <= set(r.summary.filters[name].overconfident)
+    a = _least_squares_input_axes(FULL, 0.0041)
+    fit = [a[i, i] - 1.0 for i in range(3)] + [a[rr, cc] for rr, cc in MISALIGNMENT_INDEX]
+    o = r.outputs["ekf-cal"]
+    z = (o.calibration[-1] - np.asarray(fit)) / o.calibration_sigma[-1]
+    assert np.all(np.abs(z) < 3.0), dict(zip(CALIBRATION_NAMES, np.round(z, 2), strict=True))

@@ -72,8 +72,9 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
         notes=notes,
     )
     outputs = run_filters(inputs, cfg, opts.filters)
-    evals = {n: evaluate_filter(o, data.channels, inputs) for n, o in outputs.items()}
-    summary = summarize(path, data, inputs, cfg, outputs, evals, notes)
+    ref_sigma = reference_sigma(data)
+    evals = {n: evaluate_filter(o, data.channels, inputs, ref_sigma) for n, o in outputs.items()}
+    summary = summarize(path, data, inputs, cfg, outputs, evals, notes, ref_sigma)
     result = ReplayResult(
         path=path,
         summary=summary,
@@ -86,6 +87,23 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     )
     write_outputs(result, data, opts)
     return result
+
+
+def reference_sigma(data: Any) -> Any:
+    """The truth's own 1 sigma per body axis (rad) a recording states, else None (perfect)."""
+    import numpy as np
+
+    from toolkit import DEG
+
+    user = data.metadata.get("toolkit.user", {}) if isinstance(data.metadata, dict) else {}
+    text = user.get("import.truth_sigma_deg")
+    if not text:
+        return None
+    try:
+        v = np.array([float(x) for x in str(text).split(",")])
+    except ValueError:
+        return None
+    return v * DEG if v.shape == (3,) and np.all(v >= 0) and np.any(v > 0) else None
 
 
 def exit_code(summary: ReplaySummary, data: Any) -> int:

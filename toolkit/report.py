@@ -70,6 +70,17 @@ def _consistency_line(summary: ReplaySummary, sep: str) -> list[str]:
     ]
 
 
+def reference_line(summary: ReplaySummary) -> list[str]:
+    r = summary.reference_sigma_deg
+    if r is None:
+        return []
+    return [
+        f"errors are measured against a reference with its own 1σ {r.roll:.3g}/{r.pitch:.3g}/"
+        f"{r.yaw:.3g}° (roll/pitch/yaw): the 1σ column and every score combine it with each "
+        "filter's (reported_sigma_deg in the JSON is the filter's alone)"
+    ]
+
+
 def warning_lines(summary: ReplaySummary) -> list[str]:
     """What no clean-looking table may hide: the filters lost the data, a filter is
     overconfident (which axis, by how much, against which bound), attitude resets."""
@@ -128,6 +139,7 @@ def summary_markdown(summary: ReplaySummary) -> str:
     lines.append("")
     lines += [f"- {line}" for line in _consistency_line(summary, " ")]
     lines += [f"- {line}" for line in calibration_lines(summary)]
+    lines += [f"- {line}" for line in reference_line(summary)]
     warnings = warning_lines(summary)
     if warnings:
         lines += ["", "## Warnings", ""] + [f"- **{w}**" for w in warnings]
@@ -157,7 +169,7 @@ def print_summary(result: Any) -> None:
     c.print(t)
     for line in _consistency_line(s, " "):
         c.print(line)
-    for line in calibration_lines(s):
+    for line in calibration_lines(s) + reference_line(s):
         c.print(line, markup=False)
     for line in warning_lines(s):
         c.print(f"WARNING: {line}", style="bold red", markup=False)

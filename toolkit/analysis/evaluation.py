@@ -31,6 +31,9 @@ class FilterEvaluation:
     err_angle_rad (T,), err_bias_rad_s (T,3) - None without truth;
     nees_t_ns (K,), nees (K,) 6-dof [attitude, bias] and nees_att (K,) 3-dof at sensor epochs
     with truth.
+    score_sigma_att_rad (T,3): the sigma errors against the truth are scored with: the
+    reported one combined with the reference's own (sqrt(sigma^2 + sigma_ref^2)); the
+    reported sigma itself when the reference is taken as perfect.
     """
 
     name: str
@@ -46,6 +49,12 @@ class FilterEvaluation:
     nees_t_ns: NDArray[np.int64] | None
     nees: NDArray[np.float64] | None
     nees_att: NDArray[np.float64] | None
+    score_sigma_att_rad: NDArray[np.float64] | None = None
+
+    @property
+    def scoring_sigma_rad(self) -> NDArray[np.float64]:
+        """The sigma the errors are scored with (see the class docstring)."""
+        return self.sigma_att_rad if self.score_sigma_att_rad is None else self.score_sigma_att_rad
 
 
 def sample_index(t_out: NDArray[np.int64], t_at: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -57,8 +66,14 @@ def evaluate_filter(
     out: FilterOutput,
     channels: Mapping[str, ChannelData],
     inputs: FilterInputs,
+    reference_sigma_rad: NDArray[np.float64] | None = None,
 ) -> FilterEvaluation:
-    """Sample a filter's output at the truth times (or sensor epochs) and score it against truth."""
+    """Sample a filter's output at the truth times (or sensor epochs) and score it against truth.
+
+    ``reference_sigma_rad`` (3,): the truth's own 1 sigma per body axis; every error measured
+    against the truth holds it, so it is added (in quadrature) to the filter's attitude
+    covariance wherever the error is scored (NEES, ``score_sigma_att_rad``).
+    """
     truth = channels.get(schema.TRUTH.topic)
     has_truth = truth is not None and len(truth) > 0
     t_eval = truth.t_ns if has_truth else inputs.meas_t_ns
@@ -90,6 +105,9 @@ def evaluate_filter(
         if len(common):
             x = np.concatenate([err_att[i_truth], err_bias[i_truth]], axis=1)
             cov = out.cov_post[i_meas]
+            if reference_sigma_rad is not None:
+                cov = cov.copy()
+                cov[:, [0, 1, 2], [0, 1, 2]] += np.asarray(reference_sigma_rad) ** 2
             good = np.all(np.isfinite(cov.reshape(len(cov), -1)), axis=1)
             nees6 = np.full(len(common), np.nan)
             nees3 = np.full(len(common), np.nan)
@@ -102,7 +120,11 @@ def evaluate_filter(
                     "ni,ni->n", xa, np.linalg.solve(cov[good][:, :3, :3], xa[..., None])[..., 0]
                 )
             nees_t = common
+    score = None
+    if has_truth and reference_sigma_rad is not None:
+        score = np.sqrt(out.sigma_att_rad[idx] ** 2 + np.asarray(reference_sigma_rad) ** 2)
     return FilterEvaluation(
+        score_sigma_att_rad=score,
         name=out.name,
         t_ns=t_eval,
         sigma_att_rad=out.sigma_att_rad[idx],

@@ -32,6 +32,7 @@ def summarize(
     outputs: Mapping[str, FilterOutput],
     evals: Mapping[str, FilterEvaluation],
     notes: list[str],
+    reference_sigma_rad: Any = None,
 ) -> ReplaySummary:
     """The typed summary: statistics over the samples found from the data (analysis.windows)."""
     ch = data.channels
@@ -62,7 +63,7 @@ def summarize(
             nees_mask = (e.nees_t_ns * 1e-9 >= w0) & (e.nees_t_ns * 1e-9 <= w1)
         stats = metrics.filter_summary(
             err_att_rad=None if e.err_att_rad is None else e.err_att_rad[m],
-            sigma_att_rad=e.sigma_att_rad[m],
+            sigma_att_rad=e.scoring_sigma_rad[m],
             nees=None if nees_all is None else nees_all[nees_mask],
             nees_dof=(6 if bias_truth_real else 3) if nees_all is not None else None,
             nis=o.nis[meas_in_win],
@@ -71,7 +72,7 @@ def summarize(
         )
         transient = rms_bias = None
         if e.err_att_rad is not None:
-            tr = metrics.transient_times(e.t_ns * 1e-9 - t0_s, e.err_att_rad, e.sigma_att_rad)
+            tr = metrics.transient_times(e.t_ns * 1e-9 - t0_s, e.err_att_rad, e.scoring_sigma_rad)
             transient = Axes3.of(tr[ax] for ax in AXES)
             rms_bias = Axes3.of(
                 float(np.sqrt(np.mean(e.err_bias_rad_s[m, i] ** 2)) / DEG) for i in range(3)
@@ -86,7 +87,7 @@ def summarize(
         over = health.overconfidence(
             e.t_ns[m] * 1e-9,
             None if e.err_att_rad is None else e.err_att_rad[m],
-            e.sigma_att_rad[m],
+            e.scoring_sigma_rad[m],
             o.nis[meas_in_win],
             o.nis_dof[meas_in_win],
         )
@@ -100,6 +101,9 @@ def summarize(
             analytic_sigma_post_deg=post,
             analytic_sigma_prior_deg=prior,
             overconfident=over,
+            reported_sigma_deg=None
+            if e.score_sigma_att_rad is None
+            else Axes3.of(np.sqrt(np.mean(e.sigma_att_rad[m] ** 2, axis=0)) / DEG),
             calibration=calibration_summary(o),
             resets=0 if o.reset is None else int(np.count_nonzero(o.reset)),
         )
@@ -122,6 +126,9 @@ def summarize(
         filters=filters,
         input=input_summary(data, notes),
         consistency=verdict.to_dict(),
+        reference_sigma_deg=None
+        if reference_sigma_rad is None
+        else Axes3.of(np.asarray(reference_sigma_rad) / DEG),
         epoch_utc=utc_text(epoch_ns),
         start_utc=utc_text(epoch_ns + start_ns),
         start_s=start_ns * 1e-9,

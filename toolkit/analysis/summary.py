@@ -103,6 +103,9 @@ class FilterSummary:
     calibration: dict[str, dict[str, float]] | None = None
     #: attitude resets after the gate rejected every axis for several epochs
     resets: int = 0
+    #: when the truth states its own sigma: the filter's reported sigma alone (the stats'
+    #: sigma_deg then combines it with the reference's)
+    reported_sigma_deg: Axes3 | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = self.stats.to_dict()
@@ -121,6 +124,8 @@ class FilterSummary:
         if self.calibration is not None:
             d["calibration"] = {k: dict(v) for k, v in self.calibration.items()}
         d["resets"] = self.resets
+        if self.reported_sigma_deg is not None:
+            d["reported_sigma_deg"] = self.reported_sigma_deg.to_dict()
         return d
 
 
@@ -180,6 +185,9 @@ class ReplaySummary:
     epoch_utc: str = "1970-01-01T00:00:00Z"
     start_utc: str | None = None
     start_s: float = 0.0
+    #: the truth's own 1 sigma per axis when the recording states it: the scores (RMS/sigma,
+    #: within 1 sigma, NEES) use each filter's sigma combined with it
+    reference_sigma_deg: Axes3 | None = None
 
     def to_dict(self) -> dict[str, Any]:
         w = self.steady_state_window_s
@@ -197,6 +205,9 @@ class ReplaySummary:
             "t_update_s": self.t_update_s,
             "eclipse_time_s": self.eclipse_time_s,
             "consistency": dict(self.consistency),
+            "reference_sigma_deg": None
+            if self.reference_sigma_deg is None
+            else self.reference_sigma_deg.to_dict(),
             "filters": {n: f.to_dict() for n, f in self.filters.items()},
             "input": self.input.to_dict(),
         }

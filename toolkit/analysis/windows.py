@@ -102,10 +102,10 @@ def select(
             w = None
             if pre >= 20:
                 w = consistency.steady_state_window(
-                    t_s[:pre], e.err_att_rad[:pre], e.sigma_att_rad[:pre]
+                    t_s[:pre], e.err_att_rad[:pre], e.scoring_sigma_rad[:pre]
                 )
             if w is None:
-                w = consistency.steady_state_window(t_s, e.err_att_rad, e.sigma_att_rad)
+                w = consistency.steady_state_window(t_s, e.err_att_rad, e.scoring_sigma_rad)
             if w is not None:
                 starts.append(w[0])
         if len(starts) == len(evals):
@@ -126,7 +126,7 @@ def select(
                 rec = recovery.setdefault(name, {})
                 for i, ax in enumerate(AXES):
                     r = consistency.transient_time(
-                        t_s[seg], e.err_att_rad[seg, i], e.sigma_att_rad[seg, i]
+                        t_s[seg], e.err_att_rad[seg, i], e.scoring_sigma_rad[seg, i]
                     )
                     rec[f"{ax}_after_{t_s[b]:.0f}s"] = None if r is None else float(r)
                     worst = max(worst, r if r is not None else t_s[nxt - 1] - t_s[b])

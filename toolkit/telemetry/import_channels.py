@@ -57,6 +57,8 @@ I64 = NDArray[np.int64]
 
 #: metadata keys other modules read back (validate.py reads the range on replay)
 MD_GYRO_RANGE = "import.gyro_range_rad_s"
+#: the reference's own 1 sigma per body axis (deg, "r,p,y"), for scoring against it
+MD_TRUTH_SIGMA = "import.truth_sigma_deg"
 MD_EPOCH_UTC = "import.epoch_utc"
 MD_EPOCH_NS = "import.epoch_unix_ns"
 
@@ -513,6 +515,14 @@ def build_channels(
         if s.truth_bias_B is not None:
             real += ["gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s"]
         metadata["import.truth_real_fields"] = ",".join(real)
+        if any(x > 0 for x in tr.sigma_deg):
+            if any(x < 0 for x in tr.sigma_deg):
+                raise ConfigError(f"{mapping.where}: [truth].sigma_deg must be >= 0")
+            metadata[MD_TRUTH_SIGMA] = ",".join(repr(float(x)) for x in tr.sigma_deg)
+            report.append(
+                f"truth: the reference's own 1 sigma {list(tr.sigma_deg)} deg ([truth].sigma_deg) "
+                "is combined with each filter's when errors are scored against it"
+            )
         filled = []
         if s.truth_rate_B is None:
             filled.append(f"omega_BI_B_*: {omega_desc}")

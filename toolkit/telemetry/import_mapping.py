@@ -25,6 +25,10 @@ table is used; unknown tables and keys are refused):
     refused); samples at or beyond the range are saturated: dropped, counted, and the
     increments they touch leave a gap that the filters bridge. The range is written to
     the recording (``import.gyro_range_rad_s``) so replay applies it too.
+    ``time_offset_s`` (s, default 0): the gyro's delay behind the time column (a row's rate
+    was measured that long before its stamp; rates only): the rates are interpolated back
+    to the table's clock before they are integrated. With a reference attitude the import
+    measures the delay and reports it (:mod:`toolkit.telemetry.alignment`).
 
 ``[navigation]``  the orbit, which defines LVLH (needed whenever attitude data are
     relative to LVLH): ``position_columns`` and ``velocity_columns`` (3 str each, ECI
@@ -128,6 +132,7 @@ class GyroMap:
     unit: str = _k(choices=("rad/s", "deg/s", "rad", "deg"))
     integration: str = _k("trapezoid", choices=("trapezoid", "rectangle"))
     range_rad_s: float = _k(0.0, check="nonneg")
+    time_offset_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -182,6 +187,9 @@ class TruthMap:
     rate_columns: tuple[str, ...] = ()
     rate_unit: str = _k("rad/s", choices=("rad/s", "deg/s"))
     omega: str = _k("finite_difference", choices=("finite_difference", "zero"))
+    #: the reference's own 1 sigma per body axis (deg): every error measured against it holds
+    #: it, so the scores use sqrt(sigma^2 + sigma_ref^2) (default 0: a perfect reference)
+    sigma_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -22,8 +22,9 @@ import numpy as np
 import polars as pl
 
 from toolkit import DEG
-from toolkit.errors import InputError
+from toolkit.errors import ConfigError, InputError
 from toolkit.rotations import dcm_to_quat, euler321_to_dcm, mrp_to_quat, quat_conjugate
+from toolkit.telemetry.alignment import delay_rates, gyro_reference_lag, reference_noise
 from toolkit.telemetry.import_channels import (
     I64,
     MD_GYRO_RANGE,
@@ -154,7 +155,14 @@ def convert_table(
     rng_desc = (
         f"range +-{gm.range_rad_s:g} rad/s per axis" if gm.range_rad_s > 0 else "no range given"
     )
+    if gm.time_offset_s and not gm.unit.endswith("/s"):
+        raise ConfigError(
+            f"{mapping.where}: [gyro].time_offset_s needs rates ([gyro].unit rad/s or deg/s): "
+            "increments cannot be moved in time"
+        )
     if gm.unit.endswith("/s"):
+        if gm.time_offset_s:
+            g = delay_rates(t_ns, g, gm.time_offset_s)
         gyro_t, inc, n_nan, n_sat = gyro_increments(t_ns, g, gm.integration, gm.range_rad_s)
         if len(gyro_t) < 2:
             raise InputError(f"{path}: fewer than two valid gyro rows in {', '.join(gm.columns)}")
@@ -164,6 +172,8 @@ def convert_table(
             else "rectangle rule w_k dt"
         )
         gyro_desc = f"rates ({gm.unit}) integrated to angle increments with the {rule}"
+        if gm.time_offset_s:
+            gyro_desc += f", delayed {1e3 * gm.time_offset_s:g} ms back to the time column"
     else:
         finite = np.all(np.isfinite(g), axis=1)
         sat = np.zeros(len(g), dtype=bool)
@@ -236,6 +246,23 @@ def convert_table(
         if ref.quaternion_frame == "reference_rel_body" and not ref.euler_columns:
             q = quat_conjugate(q)
         ref_q = q
+        if gm.unit.endswith("/s") and ref.frame != "lvlh":
+            # the clocks of the gyro and the reference, measured (reported, not applied)
+            lag = gyro_reference_lag(t_ns, g, ref_q)
+            noise = reference_noise(t_ns, g, ref_q)
+            if noise is not None:
+                report.append(
+                    "reference: its own noise at rest (consecutive samples, less the gyro): "
+                    + "/".join(f"{x / DEG:.3g}" for x in noise)
+                    + " deg roll/pitch/yaw ([truth].sigma_deg states what the scores use)"
+                )
+            if lag is not None and abs(lag) >= 0.0005:
+                report.append(
+                    f"gyro vs reference: the gyro rates lag the reference's rotation by "
+                    f"{1e3 * lag:.1f} ms (after [gyro].time_offset_s = {gm.time_offset_s:g}); "
+                    f"at 1 rad/s that is {lag * 1e3:.1f} mrad of attitude error: set "
+                    f"[gyro].time_offset_s = {gm.time_offset_s + lag:.4f} to align them"
+                )
         tr = mapping.truth
         if tr.rate_columns:
             rate = _scaled(
