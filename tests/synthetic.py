@@ -222,10 +222,13 @@ def pure_python_kernels():
     plain Python: the reference the compiled code is compared with. ``borrow`` becomes
     the identity: in Python the hooks index the state's arrays themselves.
     """
+    import dataclasses
     import importlib
 
     from numba.core.registry import CPUDispatcher
 
+    from toolkit.estimators import filters
+    from toolkit.estimators.runner import FilterSpec
     from toolkit.estimators.state import Hooks
 
     saved: list[tuple[object, str, object]] = []
@@ -239,6 +242,15 @@ def pure_python_kernels():
                 elif isinstance(v, Hooks):
                     saved.append((mod, k, v))
                     setattr(mod, k, Hooks(*(getattr(h, "py_func", h) for h in v)))
+                elif isinstance(v, FilterSpec):
+                    # run_sskf & co. call spec.kernel: the spec must hold the py_func too
+                    saved.append((mod, k, v))
+                    setattr(mod, k, dataclasses.replace(v, kernel=v.kernel.py_func))
+        saved.append((filters, "FILTERS", filters.FILTERS))
+        filters.FILTERS = {
+            n: dataclasses.replace(sp, kernel=getattr(sp.kernel, "py_func", sp.kernel))
+            for n, sp in filters.FILTERS.items()
+        }
         state = importlib.import_module("toolkit.estimators.state")
         engine = importlib.import_module("toolkit.estimators.engine")
         for mod in (state, engine):

@@ -171,6 +171,7 @@ def test_compiled_kernel_agrees_with_py_func() -> None:
     assert fast.rejected.any()
     with pure_python_kernels():
         assert not hasattr(ekf.ekf_kernel, "py_func")
+        assert not hasattr(ekf.EKF.kernel, "py_func")  # the spec runs the reference too
         slow, _ = run_ekf(inp, cfg)
     for f in OUTPUT_FIELDS:
         a, b = getattr(fast, f), getattr(slow, f)

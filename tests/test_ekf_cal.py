@@ -110,6 +110,7 @@ def test_compiled_kernel_agrees_with_py_func() -> None:
     fast, _ = run_ekf_cal(d.inputs, cfg)
     with pure_python_kernels():
         assert not hasattr(ekf_cal.ekf_cal_kernel, "py_func")
+        assert not hasattr(ekf_cal.EKF_CAL.kernel, "py_func")  # the spec runs the reference too
         slow, _ = run_ekf_cal(d.inputs, cfg)
     for f in (*OUTPUT_FIELDS, "calibration", "calibration_sigma"):
         x, y = getattr(fast, f), getattr(slow, f)

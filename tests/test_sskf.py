@@ -270,6 +270,7 @@ def test_compiled_kernel_agrees_with_py_func() -> None:
     fast, _ = run_sskf(inp, cfg)
     with pure_python_kernels():
         assert not hasattr(sskf.sskf_kernel, "py_func")
+        assert not hasattr(sskf.SSKF.kernel, "py_func")  # the spec runs the reference too
         assert not hasattr(rotations.incremental_dcm9, "py_func")
         slow, _ = run_sskf(inp, cfg)
     assert hasattr(sskf.sskf_kernel, "py_func")

@@ -8,7 +8,6 @@ emits, block by block at the control rate.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -78,14 +77,7 @@ class SskfOnboard:
         if self._last_rate is None:
             # before the first gyro sample: the LVLH rate is the best rate estimate
             self._last_rate = C_BL @ self._omega_LI_L
-        # 3-2-1 Euler angles of C_BL (scalar form of rotations.dcm_to_euler321)
-        euler = np.array(
-            [
-                math.atan2(C_BL[1, 2], C_BL[2, 2]),
-                -math.asin(max(-1.0, min(1.0, C_BL[0, 2]))),
-                math.atan2(C_BL[0, 1], C_BL[0, 0]),
-            ]
-        )
+        euler = rot.dcm_to_euler321(C_BL)  # 3-2-1 Euler angles of B relative to L
         return OnboardEstimate(
             q_BI=q_BI,
             euler_BL_rad=euler,

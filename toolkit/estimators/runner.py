@@ -145,6 +145,10 @@ def prepare(inputs: FilterInputs, ints: np.ndarray) -> tuple[np.ndarray, ...]:
     return gt, dth, mt, eul, quat, cli, icli
 
 
+#: compiled entry points of the kernels, by kernel (see run_filter)
+_ENTRY: dict[str, Callable[..., None]] = {}
+
+
 def run_filter(
     spec: FilterSpec, inputs: FilterInputs, cfg: FilterConfig, state: FilterState | None = None
 ) -> tuple[FilterOutput, FilterState]:
@@ -165,7 +169,18 @@ def run_filter(
     st = S.copy_state(state.k)
     gt, dth, mt, eul, quat, cli, icli = prepare(inputs, st.i)
     go, mo = S.alloc_rows(len(gt), len(mt), spec.n_cal)
-    spec.kernel(state.common, state.params, gt, dth, mt, eul, quat, cli, icli, st, go, mo)
+    args = (state.common, state.params, gt, dth, mt, eul, quat, cli, icli, st, go, mo)
+    kernel = spec.kernel
+    entry = _ENTRY.get(id(kernel))
+    if entry is not None:
+        entry(*args)
+    else:
+        kernel(*args)
+        if hasattr(kernel, "overloads"):  # compiled (a test may pass the pure-Python py_func)
+            # later calls skip numba's dispatch: resolving the types of these named tuples
+            # costs more than the kernel on a closed-loop tick (5 gyro steps); prepare()
+            # fixes the argument types, so the one compiled signature serves every call
+            _ENTRY[id(kernel)] = kernel.overloads[kernel.signatures[-1]].entry_point
     out = FilterOutput(
         name=spec.name,
         t_ns=gt,

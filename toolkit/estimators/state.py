@@ -202,17 +202,19 @@ def alloc_rows(n: int, m: int, n_cal: int) -> tuple[GyroRows, MeasRows]:
             sigma_bias=np.empty((n, 3)),
             rate=np.empty((n, 3)),
         ),
+        # the kernel writes every row of these (engine.clear_meas_row, the meas_row hook);
+        # only cov keeps zeros where a filter writes its blocks alone (the SSKF's 2x2)
         MeasRows(
-            used=np.zeros(m, dtype=np.bool_),
+            used=np.empty(m, dtype=np.bool_),
             innov=np.empty((m, 3)),
             isig=np.empty((m, 3)),
             nis=np.empty(m),
-            dof=np.zeros(m, dtype=np.int64),
-            rejected=np.zeros((m, 3), dtype=np.bool_),
-            reset=np.zeros(m, dtype=np.bool_),
+            dof=np.empty(m, dtype=np.int64),
+            rejected=np.empty((m, 3), dtype=np.bool_),
+            reset=np.empty(m, dtype=np.bool_),
             cov=np.zeros((m, 6, 6)),
-            cal=np.zeros((m, n_cal)),
-            cal_sigma=np.zeros((m, n_cal)),
+            cal=np.empty((m, n_cal)),
+            cal_sigma=np.empty((m, n_cal)),
         ),
     )
 
