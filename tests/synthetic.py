@@ -6,7 +6,7 @@ wobbles slowly about LVLH (sinusoidal 3-2-1 Euler angles), so the body is
 Earth-pointing-like with small angles. Everything is analytic in t, so the
 truth is exact at any time.
 
-Gyro (MODEL.md eqs. 1-5, exact discretisation per step T):
+Gyro (docs/model.md eqs. 1-5, 49-50, exact discretisation per step T):
     phi_k = theta_k + T b_{k-1} + beta_k + e_k - e_{k-1},   b_k = b_{k-1} + alpha_k
     Var beta = sigma_v^2 T + sigma_u^2 T^3/3, Var alpha = sigma_u^2 T,
     Cov(beta, alpha) = sigma_u^2 T^2/2,  e_k ~ N(0, sigma_e^2) readout on the
@@ -36,7 +36,7 @@ from toolkit.rotations import (
 )
 
 DEG = np.pi / 180.0
-#: paper noise model (MODEL.md Tables I, II)
+#: paper noise model (docs/model.md sec. 9.1)
 PAPER = dict(
     sigma_v=7.27e-6,
     sigma_u=5.0e-10,

@@ -14,7 +14,7 @@ from toolkit.errors import ConfigError
 
 def test_paper_scenario_holds_model_parameters() -> None:
     s = load_scenario("paper")
-    # MODEL.md: n = 0.0011068 rad/s for 500 km
+    # docs/model.md eq. 106: n = 0.0011068 rad/s for 500 km
     assert math.isclose(s.orbit.mean_motion_rad_s, 0.0011068, rel_tol=1e-4)
     a_p, a_i, a_d = s.control.gains
     assert (round(a_d, 4), round(a_p, 4), round(a_i, 4)) == (0.3998, 0.0746, 0.0045)

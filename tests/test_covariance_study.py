@@ -25,7 +25,7 @@ from toolkit.estimators import steady_state as steady  # noqa: E402
 
 
 def _model_md(sv, su, se, sn, t):
-    """MODEL.md closed forms written out independently of the estimator module."""
+    """docs/model.md eqs. 10-19 written out independently of the estimator module."""
     s_e, s_u, s_v = se / sn, t**1.5 * su / sn, t**0.5 * sv / sn
     g = math.sqrt(1 + s_e**2 + s_v**2 / 4 + s_u**2 / 48)
     z = g + s_u / 4 + 0.5 * math.sqrt(2 * g * s_u + s_v**2 + s_u**2 / 3)
@@ -72,7 +72,7 @@ def test_paper_design_point_t_update_3s_meets_0p01_deg():
     df = covariance_vs_update_interval(s, parse_t_update("1:60:60"))
     at3 = df.filter(pl.col("t_update_s") == 3.0).sort("axis")
     got = {r["axis"]: math.sqrt(r["p_theta_post"]) / DEG for r in at3.iter_rows(named=True)}
-    # MODEL.md "Reference numbers": 0.0070 roll, 0.0086 pitch, 0.0049 yaw deg at T_up = 3 s
+    # docs/model.md sec. 3.5: 0.0070 roll, 0.0086 pitch, 0.0049 yaw deg at T_up = 3 s
     assert got["roll"] == pytest.approx(0.0070, abs=5e-5)
     assert got["pitch"] == pytest.approx(0.0086, abs=5e-5)
     assert got["yaw"] == pytest.approx(0.0049, abs=5e-5)

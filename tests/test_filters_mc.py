@@ -63,7 +63,7 @@ def test_rms_error_matches_reported_sigma(campaign, name: str) -> None:
 @pytest.mark.slow
 def test_sskf_rms_error_matches_sigma_with_large_readout_noise() -> None:
     """S_e = 1 (sigma_e = sigma_n): only 1 - (1 + S_e^2) zeta^-2 of each correction may be
-    carried forward (MODEL.md, the paper's third gain); carrying all of (1 - zeta^-2) r, as
+    carried forward (docs/model.md eqs. 13, 54, the paper's third gain); carrying all of (1 - zeta^-2) r, as
     the filter did before, gave an RMS error 1.28 x its reported sigma on every axis."""
     sn = 0.05 * DEG
     cfg = paper_config(sigma_e=sn, sigma_n=(sn, sn, sn))

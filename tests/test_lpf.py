@@ -1,4 +1,4 @@
-"""Tustin low-pass of the rate estimate (MODEL.md eqs. 29-32) against scipy.signal."""
+"""Tustin low-pass of the rate estimate (docs/model.md eqs. 31-32) against scipy.signal."""
 
 from __future__ import annotations
 

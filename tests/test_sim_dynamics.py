@@ -97,7 +97,9 @@ def test_gravity_gradient_torque_closed_form():
 def test_pid_law_against_independent_formula():
     s = load_scenario("paper", control={"command_euler_deg": [1.0, -2.0, 179.0]})
     a_p, a_i, a_d = s.control.gains
-    assert (a_d, a_p, a_i) == pytest.approx((0.3998, 0.0746, 0.0045), abs=6e-5)  # MODEL.md
+    assert (a_d, a_p, a_i) == pytest.approx(
+        (0.3998, 0.0746, 0.0045), abs=6e-5
+    )  # docs/model.md eq. 111
     pid = PID(s)
     n = s.orbit.mean_motion_rad_s
     J = np.asarray(s.spacecraft.inertia_kg_m2)

@@ -39,8 +39,8 @@ def test_position_matches_classical_elements_and_lvlh_definition(paper):
     t = np.linspace(0.0, 2 * o.period_s, 97)
     st = orbit_state(o, t)
     a, n = o.semi_major_axis_m, o.mean_motion_rad_s
-    assert n == pytest.approx(0.0011068, abs=5e-7)  # MODEL.md Table IV
-    # r = a C_OI^T e1 with C_OI = R3(u) R1(i) R3(W)  (MODEL.md)
+    assert n == pytest.approx(0.0011068, abs=5e-7)  # docs/model.md eq. 106, sec. 9.1
+    # r = a C_OI^T e1 with C_OI = R3(u) R1(i) R3(W)  (docs/model.md eqs. 37, 105)
     c_oi = r3(n * t) @ r1(o.inclination_deg * DEG) @ r3(o.raan_deg * DEG)
     np.testing.assert_allclose(st.r_I, a * c_oi[:, 0, :], rtol=0, atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(st.v_I, axis=1), a * n, rtol=1e-12)

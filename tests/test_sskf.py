@@ -37,7 +37,7 @@ def test_noise_free_data_is_tracked_exactly() -> None:
     assert t[np.abs(err).max(axis=1) > 1e-3][-1] < 1.0  # LVLH start until the first sample at 1 s
     assert np.abs(err[t >= 1.0]).max() < 1e-8
     assert np.abs(out.bias_B_rad_s).max() < 1e-11
-    # rate estimate theta_hat / T_gyro (eq. 29) against the exact body rotation
+    # rate estimate theta_hat / T_gyro (eq. 30) against the exact body rotation
     theta = rotations.dcm_to_rotation_vector(d.C_BI_true[1:] @ np.swapaxes(d.C_BI_true[:-1], 1, 2))
     np.testing.assert_allclose(out.rate_BI_B_rad_s[1:], theta / cfg.t_gyro_s, atol=1e-12)
 
@@ -78,7 +78,7 @@ def test_reported_sigma_is_the_saw_tooth_of_the_closed_form() -> None:
         out.sigma_att_rad[before] ** 2, p_before[None].repeat(len(before), 0), rtol=1e-12
     )
     assert np.all(out.sigma_att_rad[k_corr[0] :] <= np.sqrt(ss.p_theta_prior) * (1 + 1e-12))
-    # innovation sigma at a correction is zeta sigma_n (eq. 19)
+    # innovation sigma at a correction is zeta sigma_n (eqs. 13, 56)
     np.testing.assert_allclose(
         out.innovation_sigma_rad[used],
         np.sqrt(ss.innovation_var)[None].repeat(len(used), 0),
@@ -95,7 +95,7 @@ def test_reported_sigma_is_the_saw_tooth_of_the_closed_form() -> None:
 
 
 def test_readout_part_of_the_correction_is_taken_back_by_the_next_gyro_step() -> None:
-    """The paper's gain vector [1 - zeta^-2, S_u/(zeta T), (S_e/zeta)^2] (MODEL.md): the
+    """The paper's gain vector [1 - zeta^-2, S_u/(zeta T), (S_e/zeta)^2] (docs/model.md eqs. 13, 54): the
     correction is (1 - zeta^-2) r at the corrected sample, and (1 - (1 + S_e^2) zeta^-2) r
     of it (plus the bias step's T S_u/(zeta T) r) is carried to the next gyro sample."""
     sn = 0.05 * DEG

@@ -1,4 +1,4 @@
-"""Closed-form steady state (MODEL.md eqs. 17-21) against a numerical Riccati solution and published numbers."""
+"""Closed-form steady state (docs/model.md eqs. 10-19, 51-53) against a numerical Riccati solution and published numbers."""
 
 from __future__ import annotations
 
@@ -143,7 +143,7 @@ def test_dropout_variance_is_the_riccati_propagation() -> None:
 
 
 def test_crassidis_junkins_example_3_3() -> None:
-    """Crassidis & Junkins, Optimal Estimation of Dynamic Systems, Ex. 3.3 (MODEL.md reference numbers)."""
+    """Crassidis & Junkins, Optimal Estimation of Dynamic Systems, Ex. 3.3 (docs/model.md sec. 3.5)."""
     ss = steady_state(np.sqrt(10) * 1e-7, np.sqrt(10) * 1e-10, 0.0, 17e-6, 1.0)
     assert _rel(float(ss.p_theta_prior), 5.713155241224e-12) < 1e-9
     assert _rel(float(ss.p_theta_post), 5.602402998815e-12) < 1e-9

@@ -177,7 +177,7 @@ class Control:
 
     @property
     def gains(self) -> tuple[float, float, float]:
-        """Normalized PID gains (a_p, a_i, a_d) of MODEL.md (eqs. 37-40)."""
+        """Normalized PID gains (a_p, a_i, a_d) of docs/model.md eq. 111 (used by eqs. 38-40)."""
         wn = 2.0 * math.pi / self.natural_period_s
         z, d = self.damping_ratio, self.integral_ratio
         a_d = (2.0 + d) * z * wn

@@ -394,7 +394,7 @@ def rotvec_to_dcm9(t0: float, t1: float, t2: float) -> tuple:
 
 @njit(cache=True, inline="always")
 def small_rotation9(d0: float, d1: float, d2: float, c: tuple) -> tuple:
-    """``(I - [d x]) c`` for a small rotation ``d`` (rad): a correction (eq. 26) or sensor noise."""
+    """``(I - [d x]) c`` for a small rotation ``d`` (rad): a correction (eq. 27) or sensor noise (eq. 20)."""
     return (
         c[0] + d2 * c[3] - d1 * c[6],
         c[1] + d2 * c[4] - d1 * c[7],
@@ -490,7 +490,7 @@ def mul9_vec(c: tuple, x0: float, x1: float, x2: float) -> tuple[float, float, f
 
 @njit(cache=True, inline="always")
 def residual9(e: tuple) -> tuple[float, float, float]:
-    """``r = 1/2 vex(E^T - E)`` of ``E ~ I - [r x]`` (eq. 22): the small angle ``E`` rotates by."""
+    """``r = 1/2 vex(E^T - E)`` of ``E ~ I - [r x]`` (eq. 25; E of eq. 22): the small angle ``E`` rotates by."""
     return 0.5 * (e[5] - e[7]), 0.5 * (e[6] - e[2]), 0.5 * (e[1] - e[3])
 
 

@@ -1,12 +1,12 @@
 """Steady-state covariance against the update interval T_up (paper Figs. 1-2, sec. III-E).
 
 ``toolkit covariance`` tabulates the closed-form steady-state covariances of
-MODEL.md (P_theta(-), P_theta(+), P_b(-), P_b(+)) for a range of T_up per
+docs/model.md (eqs. 16-19: P_theta(-), P_theta(+), P_b(-), P_b(+)) for a range of T_up per
 axis, with the sensor sigma for reference, and picks the paper's design
 point: the largest T_up whose **post-update** attitude sigma
 sqrt(P_theta(+)) meets the required accuracy on all three axes. P(+) is the
 choice because it is the accuracy the paper quotes at T_up = 3 s (0.0070,
-0.0086, 0.0049 deg, MODEL.md "Reference numbers"); the pre-update
+0.0086, 0.0049 deg, docs/model.md sec. 3.5); the pre-update
 sqrt(P_theta(-)) is printed beside it as the worst case just before a
 correction (it differs from P(+) by the factor zeta, under 2 % here).
 
@@ -105,7 +105,7 @@ def _fields_of(ss: Any) -> dict[str, np.ndarray]:
 def covariance_vs_update_interval(
     filter_cfg_or_scenario: FilterConfig | Scenario, t_update_values: Sequence[float] | np.ndarray
 ) -> pl.DataFrame:
-    """Closed-form steady state (MODEL.md eqs. for gamma, zeta, P) for each T_up and axis.
+    """Closed-form steady state (docs/model.md eqs. 14-19) for each T_up and axis.
 
     One row per (T_up, axis), T_up ascending, axes roll, pitch, yaw. Columns:
     ``t_update_s`` (s), ``axis``, ``sigma_n`` (rad, that axis's sensor
@@ -215,7 +215,7 @@ def _print_table(
     sn = np.asarray(cfg.sigma_n) / DEG
     tab = Table(
         title=(
-            "Steady-state 1σ (deg) vs update interval (closed form, MODEL.md); sensor σ "
+            "Steady-state 1σ (deg) vs update interval (closed form, docs/model.md eqs. 16-17); sensor σ "
             f"roll {sn[0]:.4g}, pitch {sn[1]:.4g}, yaw {sn[2]:.4g} deg"
         )
     )

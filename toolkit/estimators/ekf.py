@@ -2,15 +2,15 @@
 
 Error state ``x = [eps, db]`` with ``C_hat = exp(-[eps x]) C_true`` and ``db = b_hat - b``.
 At every gyro step the attitude is propagated by the engine exactly as in the SSKF
-(eqs. 6-9) and the covariance with (eq. 30 of docs/model.md)
+(eqs. 6-9) and the covariance with (eqs. 68-70 of docs/model.md)
 
     Phi = [[C_inc, -T I], [0, I]],   P = Phi P Phi^T + Q,
     Q = [[qa I, -qab I], [-qab I, qb I]],
     qa = sigma_v^2 T + sigma_u^2 T^3/3,  qab = sigma_u^2 T^2/2,  qb = sigma_u^2 T
 
-(the discrete gyro noise of eqs. 1-5; the block structure is exploited, no 6x6 products).
+(the discrete gyro noise of eq. 69; the block structure is exploited, no 6x6 products).
 
-Readout noise
+Readout noise (eq. 71)
     The rate-integrating gyro's readout error e (sigma_e) sits on the accumulated
     angle, so the increments carry ``e_k - e_{k-1}`` and the estimate's error is
     ``eps_k = y_k + e_k`` with ``y`` free of readout noise. The filter's state is ``y``:
@@ -19,7 +19,7 @@ Readout noise
     augmentation needed) and reproduces the closed-form steady state: ``P_yy(-) +
     sigma_e^2 = P_tt(-)`` exactly and ``P(+)`` to O(S_e^2). The reported attitude
     covariance (``sigma_att_rad``, ``cov_post``) adds the readout variance back.
-Corrections (eq. 31)
+Corrections (eqs. 72-75; yaw missing: eq. 74; lost lock: eq. 76)
     At the engine's epochs, per observed direction in order: sequential scalar updates
     in Joseph form ``P = (I-KH)P(I-KH)' + KRK'`` with ``H = [-v^T, 0]`` (the residual is
     ``~ nu - eps`` along the body direction v: a body axis, or one of the two directions
@@ -106,7 +106,7 @@ def propagate_att_bias(p: F64, c: tuple, t: float, qa: float, qab: float, qb: fl
 
     With ``P = [[A, X], [X^T, D]]``: ``A' = C A C^T - t (C X + (C X)^T) + t^2 D + qa I``,
     ``X' = C X - t D - qab I``, ``D' = D + qb I``; ``Q`` is the discrete gyro noise of
-    eqs. 1-5 (the bias error is b_hat - b, hence -qab). ``c`` is a 9-tuple, the blocks
+    eq. 69 (the bias error is b_hat - b, hence -qab). ``c`` is a 9-tuple, the blocks
     live in registers.
     """
     ca = mul9(c, block9(p, 6, 0, 0))
@@ -304,7 +304,7 @@ def nadir_update(
 def update(
     p: F64, n: int, cp: Common, gate: float, obs: Observation, m: int, mo: MeasRows
 ) -> tuple[F64, int]:
-    """Sequential gated scalar updates of the observation (eq. 31); returns (x_hat (n,), dof).
+    """Sequential gated scalar updates of the observation (eqs. 72-73); returns (x_hat (n,), dof).
 
     The caller applies x_hat: ``C(+) = (I + [eps_hat x]) C(-)``, ``b -= db_hat``, ...
     """
@@ -422,7 +422,7 @@ def init_cov(st: KState, fp: EkfParams) -> None:
 def propagate_cov(
     st: KState, cp: Common, fp: EkfParams, a: tuple, t0: float, t1: float, t2: float
 ) -> None:
-    """P = Phi P Phi^T + Q, Phi = [[C_inc, -T I], [0, I]] (eq. 30)."""
+    """P = Phi P Phi^T + Q, Phi = [[C_inc, -T I], [0, I]] (eqs. 68-70)."""
     propagate_att_bias(st.P, a, cp.t_gyro_s, fp.qa, fp.qab, fp.qb)
 
 

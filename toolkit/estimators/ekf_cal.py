@@ -1,6 +1,6 @@
 """Calibrating EKF (``ekf-cal``): the multiplicative EKF with gyro scale factors and misalignments.
 
-Gyro model (eqs. 1-5, docs/model.md sec. 2.2): ``phi = A theta + T b + noise`` with the
+Gyro model (eqs. 1-5 and 79, docs/model.md secs. 2.2 and 5.2): ``phi = A theta + T b + noise`` with the
 input-axis matrix ``A = I + K``, ``K = diag(s) + offdiag(m)``: three scale factors
 ``s`` and six misalignments ``m`` (the off-diagonal terms xy, xz, yx, yz, zx, zy of A,
 rad). All nine are observable with an attitude sensor that defines the body frame and
@@ -9,7 +9,7 @@ the antisymmetric part is a rotation of the gyro triad relative to the sensor, s
 as an attitude drift proportional to the rotation angle. Why not fewer: a triad
 mounted without alignment to the sensor needs the antisymmetric part; a filter
 without it takes that rotation into its bias and attitude, the overconfidence this
-filter exists to remove. (docs/model.md, sec. 5, states this choice.)
+filter exists to remove. (docs/model.md, sec. 5.2, states this choice.)
 
 Error state (15): ``x = [eps (3), db (3), ds (3), dm (6)]`` with ``eps`` and ``db`` as in
 the EKF and ``dk = k_hat - k`` for the calibration. Gyro compensation (the engine's
@@ -22,9 +22,9 @@ increment hook): ``theta_hat = A_hat^-1 (phi - T b_hat)`` with the exact inverse
          [0, ty, 0,  0, 0, tx, tz, 0, 0],
          [0, 0, tz,  0, 0, 0, 0, tx, ty]]
 
-so ``Phi = [[C_inc, -T I, -J], [0, I, 0], [0, 0, I]]`` and ``P = Phi P Phi^T + Q`` (eq. 32):
+so ``Phi = [[C_inc, -T I, -J], [0, I, 0], [0, 0, I]]`` and ``P = Phi P Phi^T + Q`` (eq. 82; J of eq. 81):
 the EKF's gyro noise on ``[eps, db]`` plus an optional random walk of the calibration.
-Corrections are the EKF's sequential gated scalar updates on the 15 states (eq. 31);
+Corrections are the EKF's sequential gated scalar updates on the 15 states (eqs. 72-76);
 ``k_hat -= dk_hat`` and ``A_hat^-1`` is recomputed. The reported attitude and bias sigma
 and ``cov_post`` are the [eps, db] block, as the EKF's; ``calibration`` and
 ``calibration_sigma`` give ``k_hat`` and the square root of its covariance diagonal.
@@ -146,7 +146,7 @@ def propagate(
     w: object,
 ) -> None:
     """``P = Phi P Phi^T + Q`` on the 15-state ``p`` with ``Phi = [[C, F], [0, I]]``,
-    ``F = -[t I, J(theta)]`` (3 x 12; eq. 32). ``w`` (81,) scratch: F, then C B + F D,
+    ``F = -[t I, J(theta)]`` (3 x 12; eq. 82). ``w`` (81,) scratch: F, then C B + F D,
     then the new attitude block.
 
     With ``P = [[A, B], [B^T, D]]``: ``B' = C B + F D``, ``A' = (C A + F B^T) C^T + B' F^T
@@ -231,7 +231,7 @@ def init_cov(st: KState, fp: EkfCalParams) -> None:
 
 @njit(cache=True, inline="always")
 def increment(st: KState, d0: float, d1: float, d2: float, tg: float) -> tuple:
-    """``theta_hat = A_hat^-1 (phi - T b_hat)``: bias and input axes compensated (eq. 6)."""
+    """``theta_hat = A_hat^-1 (phi - T b_hat)``: bias and input axes compensated (eq. 80, the generalisation of eq. 6)."""
     u0 = d0 - tg * st.b[0]
     u1 = d1 - tg * st.b[1]
     u2 = d2 - tg * st.b[2]

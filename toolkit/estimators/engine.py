@@ -312,7 +312,7 @@ def measurement(
     mo: MeasRows,
     obs: M.Observation,
 ) -> None:
-    """One attitude sample: initialise, bridge a gap, or correct at an epoch (eqs. 22-28)."""
+    """One attitude sample: initialise, bridge a gap, or correct at an epoch (eqs. 59, 60, 65-67; the corrections: eqs. 22-28 SSKF, 72-76 EKFs)."""
     tm = meas_t[m]
     nvalid = M.observed_axes(eul, quat, m)
     clear_meas_row(mo, m)
@@ -394,7 +394,7 @@ def run_events(
         if pend >= 0:
             # output row (after the step's propagation and any correction at its time)
             quat_row(c, go.q, pend)
-            # rate estimate theta_hat / T_gyro (eq. 29)
+            # rate estimate theta_hat / T_gyro (eq. 30)
             go.rate[pend, 0] = th0 * inv_tg
             go.rate[pend, 1] = th1 * inv_tg
             go.rate[pend, 2] = th2 * inv_tg
@@ -424,7 +424,7 @@ def run_events(
             c = load9(st.C, 0)
         st.f[F_GAP] = 0.0
         c = H.pre_step(st, c)
-        # theta_hat = phi - T b_hat (eq. 6; the calibrating filter also undoes the input axes)
+        # theta_hat = phi - T b_hat (eq. 6; the calibrating filter: eq. 80)
         th0, th1, th2 = H.increment(st, dth[k, 0], dth[k, 1], dth[k, 2], tg)
         a = incremental_dcm9(th0, th1, th2)
         c = mul9(a, c)  # C_k,I = C_k,k-1 C_k-1,I (eq. 9)

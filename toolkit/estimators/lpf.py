@@ -1,6 +1,6 @@
-"""Rate estimate and its first-order low-pass filter (MODEL.md eqs. 29-32).
+"""Rate estimate and its first-order low-pass filter (docs/model.md eqs. 29-32).
 
-The rate estimate is ``omega_hat_k = theta_hat_k / T_gyro`` (eq. 29; the
+The rate estimate is ``omega_hat_k = theta_hat_k / T_gyro`` (eq. 30; the
 filters report it as ``FilterOutput.rate_BI_B_rad_s``). The low-pass
 ``LPF(s) = w / (s + w)``, ``w = 2 pi f_c``, discretised with Tustin's rule
 (eq. 32)::

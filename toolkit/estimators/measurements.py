@@ -3,20 +3,20 @@
 Each model turns one attitude sample into an :class:`Observation` of the attitude
 error, against the estimate carried to the sample time:
 
-Euler angles (horizon and sun sensors, eq. 22)
+Euler angles (horizon and sun sensors, eq. 62; residual eqs. 22-25)
     Roll, pitch, yaw (3-2-1) of B relative to LVLH, NaN where an axis has no sample.
     ``C_att,I = C_BL(meas) C_LI(nav)``, ``E = C_att,I C_hat^T ~ I - [r x]``,
     ``r = 1/2 vex(E^T - E) ~ nu - eps``: each measured body axis observes its component.
     A missing roll or pitch takes the estimate's own Euler angle, so it contributes (to
     first order) nothing, and is not corrected.
-Nadir tilt (yaw missing, roll and pitch present: eclipse, eq. 22 with the sun lost)
+Nadir tilt (yaw missing, roll and pitch present: eclipse, eq. 63)
     The horizon angles measure the nadir direction in body axes,
     ``n_B = C_BL e_3 = (-s_theta, s_phi c_theta, c_phi c_theta)``, whatever the yaw;
     with ``n_meas = (I - [r x]) n_hat`` the observable part of the residual is exactly
     ``r_perp = n_meas x n_hat`` (perpendicular to ``n_hat``). It needs no Euler
     decomposition of the estimate, so it holds at any attitude, also near pitch +-90 deg
     where the estimate's roll/yaw split is arbitrary.
-Inertial quaternion (star tracker)
+Inertial quaternion (star tracker, eq. 64)
     ``q_BI`` measured relative to ECI: ``E = C(q_meas) C_hat^T``, the same residual with
     all three body axes observed. No navigation is needed and no small-angle shortcut is
     taken on the attitude itself: only the error between measurement and estimate is small.
@@ -63,7 +63,7 @@ KIND_NADIR = 1
 class Observation(NamedTuple):
     """What one sample observes, filled by :func:`observe` (named scratch, reused).
 
-    r       (3,) residual r (rad, body axes), eq. 22 (KIND_NADIR: r_perp)
+    r       (3,) residual r (rad, body axes), eq. 25 (KIND_NADIR: r_perp, eq. 63)
     nadir   (3,) estimated nadir direction n_hat in body axes (Euler samples)
     axis    (3,) 1 where that body axis was measured, else 0
     kind    (1,) KIND_AXES or KIND_NADIR

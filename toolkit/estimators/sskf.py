@@ -8,10 +8,10 @@ Prediction at every gyro step (eqs. 6-9, in :mod:`toolkit.estimators.engine`)::
 Correction every T_up, per measured body axis i (eqs. 22-28)::
 
     r = 1/2 vex(E^T - E)   (the measurement model, :mod:`toolkit.estimators.measurements`)
-    C(+) = (I - [delta x]) C(-),  delta_i = (1 - zeta_i^-2) r_i       (eq. 24)
-    b(+)_i = b(-)_i - S_u,i / (zeta_i T_up) r_i                         (eq. 25)
+    C(+) = (I - [delta x]) C(-),  delta_i = (1 - zeta_i^-2) r_i       (eqs. 26-27)
+    b(+)_i = b(-)_i - S_u,i / (zeta_i T_up) r_i                         (eq. 28)
 
-and the paper's third gain (S_e,i / zeta_i)^2 (eq. 28): that part of the correction
+and the paper's third gain (S_e,i / zeta_i)^2 (eq. 13), taken back as eq. 54: that part of the correction
 estimates the readout error e_k of the corrected gyro sample, which sits on the
 accumulated angle and leaves the estimate by itself with the next increment (it
 carries e_{k+1} - e_k). The next gyro step therefore rotates it back,
@@ -20,7 +20,7 @@ forward is ``(1 - (1 + S_e,i^2) zeta_i^-2) r_i``: the split ``p_theta_fwd`` and
 ``dropout_variance`` assume. If gyro samples are lost after the correction (the gap
 is bridged) the removing increment is lost with them, and the readout part stays.
 
-Reported 1 sigma
+Reported 1 sigma (eq. 55)
     The analytic periodic steady state (:mod:`toolkit.estimators.steady_state`):
     ``sqrt(P_tt(+))`` at a correction, then ``sqrt(dropout_variance(tau))`` with tau
     the time since that axis's last correction, so it draws the saw-tooth up to
@@ -135,7 +135,7 @@ def init_cov(st: KState, fp: SskfParams) -> None:
 
 @njit(cache=True, inline="always")
 def pre_step(st: KState, c: tuple) -> tuple:
-    """Take back the readout part of the last correction (eq. 28; see the module docstring).
+    """Take back the readout part of the last correction (eq. 54; see the module docstring).
 
     This increment carries e_k+1 - e_k, removing the corrected sample's readout error
     e_k itself, so the part of the correction that estimated it comes out again; net
@@ -167,7 +167,7 @@ def gap_cov(st: KState, cp: Common, fp: SskfParams, cg: tuple, g: float, dvar: f
 def correct(
     st: KState, cp: Common, fp: SskfParams, obs: Observation, m: int, mo: MeasRows, tm: int
 ) -> None:
-    """Per-axis constant-gain correction (eqs. 24-25, 28)."""
+    """Per-axis constant-gain correction (eqs. 26-28, 54; NIS eq. 56)."""
     nadir = obs.kind[0] == KIND_NADIR
     r = obs.r
     nis = 0.0
@@ -192,9 +192,9 @@ def correct(
             mo.innov[m, i] = r[i]
             mo.isig[m, i] = math.sqrt(s)
             nis += r[i] * r[i] / s
-            d = fp.gain_theta[i] * r[i]  # delta_i = (1 - zeta^-2) r_i (eq. 24)
-            st.b[i] -= fp.gain_bias[i] * r[i]  # eq. 25
-            # readout part (S_e/zeta)^2 r_i (eq. 28): the next gyro step takes it back
+            d = fp.gain_theta[i] * r[i]  # delta_i = (1 - zeta^-2) r_i (eq. 26)
+            st.b[i] -= fp.gain_bias[i] * r[i]  # eq. 28
+            # readout part (S_e/zeta)^2 r_i (eq. 54): the next gyro step takes it back
             st.rd[i] += fp.gain_readout[i] * r[i]
             st.f[F_RD_PENDING] = 1.0
             st.i[I_T_CORR + i] = tm

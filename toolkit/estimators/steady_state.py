@@ -1,4 +1,4 @@
-"""Closed-form steady state of the per-axis Kalman filter (MODEL.md eqs. 10-21).
+"""Closed-form steady state of the per-axis Kalman filter (docs/model.md eqs. 10-19, 51-53, 55).
 
 The single-axis model the closed forms solve (one body axis, sampled every
 correction interval ``T = t_update``; the convention of the paper):
@@ -8,7 +8,7 @@ correction interval ``T = t_update``; the convention of the paper):
     z_k         = theta_k + n_k                                 (residual)
 
 with ``Var w_theta = sigma_v^2 T + sigma_u^2 T^3/3``, ``Var w_b = sigma_u^2 T``,
-``Cov(w_theta, w_b) = sigma_u^2 T^2/2`` (eqs. 1-5 integrated over ``T``),
+``Cov(w_theta, w_b) = sigma_u^2 T^2/2`` (eq. 51: eqs. 1-5 integrated over ``T`` with eq. 49),
 ``e_k`` the white readout error of the rate-integrating gyro on its
 accumulated angle (``sigma_e``) and ``n_k`` the attitude-sensor noise
 (``sigma_n``). Here the bias error enters the angle with a plus sign (``b`` is
@@ -41,22 +41,22 @@ class SteadyState:
     """Steady-state quantities per axis, SI units (rad, rad/s, s), arrays of the broadcast shape.
 
     s_e, s_u, s_v       non-dimensional readout, rate-random-walk and angle-random-walk
-                        parameters (eq. 17): sigma_e/sigma_n, T^1.5 sigma_u/sigma_n,
+                        parameters (eqs. 10-12): sigma_e/sigma_n, T^1.5 sigma_u/sigma_n,
                         T^0.5 sigma_v/sigma_n
-    gamma, zeta         eqs. 18-19; zeta^2 sigma_n^2 is the innovation variance
-    p_theta_prior       P_tt(-) = (zeta^2 - 1) sigma_n^2            (rad^2, eq. 20)
-    p_theta_post        P_tt(+) = (1 - zeta^-2) sigma_n^2           (rad^2, eq. 20)
+    gamma, zeta         eqs. 14-15; zeta^2 sigma_n^2 is the innovation variance
+    p_theta_prior       P_tt(-) = (zeta^2 - 1) sigma_n^2            (rad^2, eq. 16)
+    p_theta_post        P_tt(+) = (1 - zeta^-2) sigma_n^2           (rad^2, eq. 17)
     p_bias_prior/post   P_bb(-/+) = [zeta - (1+S_e^2)/zeta] sigma_u sigma_n T^-0.5
-                                    -/+ sigma_u^2 T / 2             (rad^2/s^2, eq. 21)
-    p_theta_bias_prior  P_tb(-) = zeta sigma_u sigma_n T^0.5        (rad^2/s, derived)
-    p_theta_bias_post   P_tb(+) = sigma_u sigma_n T^0.5 / zeta      (rad^2/s, derived)
+                                    -/+ sigma_u^2 T / 2             (rad^2/s^2, eqs. 18-19)
+    p_theta_bias_prior  P_tb(-) = zeta sigma_u sigma_n T^0.5        (rad^2/s, eq. 52)
+    p_theta_bias_post   P_tb(+) = sigma_u sigma_n T^0.5 / zeta      (rad^2/s, eq. 52)
     p_theta_fwd         variance carried forward from a correction to the next gyro
                         readout: the readout error of the correction sample removed,
                         a fresh one added: P_yy(+) + sigma_e^2       (rad^2)
     p_theta_bias_fwd    its cross-covariance with the bias error    (rad^2/s)
-    gain_theta          1 - zeta^-2, attitude gain (eq. 24)
-    gain_bias           S_u / (zeta T), bias gain (1/s, eq. 25)
-    gain_readout        (S_e / zeta)^2, the readout gain of the paper's gain vector
+    gain_theta          1 - zeta^-2, attitude gain (eq. 13; applied in eq. 26)
+    gain_bias           S_u / (zeta T), bias gain (1/s, eq. 13; applied in eq. 28)
+    gain_readout        (S_e / zeta)^2, the readout gain of the paper's gain vector (eq. 13; taken back by eq. 54)
     innovation_var      zeta^2 sigma_n^2 (rad^2)
 
     Derivation of the cross terms: in steady state the bias variance must come
@@ -94,7 +94,7 @@ def steady_state(
     sigma_n: ArrayLike,
     t_update: ArrayLike,
 ) -> SteadyState:
-    """Closed-form steady state of the per-axis filter (eqs. 17-21), broadcasting.
+    """Closed-form steady state of the per-axis filter (eqs. 10-19, 52-53), broadcasting.
 
     sigma_v   angle random walk (rad/s^0.5)
     sigma_u   rate random walk (rad/s^1.5)

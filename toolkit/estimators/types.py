@@ -71,10 +71,10 @@ class FilterOutput:
       bias_B_rad_s       (N, 3)    gyro-bias estimate
       sigma_att_rad      (N, 3)    reported 1 sigma of the body-axis attitude error
       sigma_bias_rad_s   (N, 3)    reported 1 sigma of the bias error
-      rate_BI_B_rad_s    (N, 3)    rate estimate theta_hat_k / T_gyro (eq. 29), before any LPF
+      rate_BI_B_rad_s    (N, 3)    rate estimate theta_hat_k / T_gyro (eq. 30), before any LPF
     Per attitude-sensor sample (M, aligned with inputs.meas_t_ns):
       meas_used          (M,)      True where a correction was applied at this sample (every T_up)
-      innovation_rad     (M, 3)    residual r per axis (eq. 22); NaN where the axis was not used
+      innovation_rad     (M, 3)    residual r per axis (eqs. 22-25; per model eqs. 62-64); NaN where the axis was not used
       innovation_sigma_rad (M, 3)  predicted 1 sigma of that residual
       nis                (M,)      sum over used axes of (r_i / sigma_i)^2 (NaN where no axis used)
       nis_dof            (M,)      number of axes used

@@ -1,4 +1,4 @@
-"""PID attitude controller (MODEL.md eqs. 37-40), zero-order hold at ``[rates].control_hz``.
+"""PID attitude controller (docs/model.md eqs. 38-40, 111-113), zero-order hold at ``[rates].control_hz``.
 
     g_con = J (a_p e + a_i int(e) dt + a_d w_err)
     e     = theta_com - theta_hat           3-2-1 Euler angles of B rel. L (wrapped to [-pi, pi))

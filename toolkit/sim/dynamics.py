@@ -1,4 +1,4 @@
-"""Rigid spacecraft with three orthogonal reaction wheels (MODEL.md eqs. 33-36).
+"""Rigid spacecraft with three orthogonal reaction wheels (docs/model.md eqs. 33-34, 102-104).
 
     J w_dot = -w x (J w + h_w) + g_con + g_dist,    h_w_dot = -g_con
     dq_BI/dt = 1/2 [[-[w x], w], [-w^T, 0]] q_BI    (passive, scalar-last)

@@ -44,7 +44,7 @@ NX = 13  # length of the dynamics state vector
 PF_J = 0  # 9: inertia, row-major (kg m^2)
 PF_JINV = 9  # 9: inverse inertia
 PF_A = 18  # 9: gyro input-axis matrix A_misalign (eq. 3)
-PF_GAINS = 27  # 3: a_p, a_i, a_d (eqs. 37-40)
+PF_GAINS = 27  # 3: a_p, a_i, a_d (eq. 111)
 PF_CMD = 30  # 3: commanded roll, pitch, yaw (rad)
 PF_MAXTQ = 33  # 1: torque limit per axis (N m); 0 = none
 PF_H = 34  # 1: dynamics step (s)
@@ -112,7 +112,7 @@ def orbit_rv(t_s: float, orb: np.ndarray, r_I: np.ndarray, v_I: np.ndarray) -> N
 
     ``r = a (cos u p + sin u q)`` with the node vector ``p = (cos W, sin W, 0)`` and
     ``q = (-cos i sin W, cos i cos W, sin i)`` (so ``r = a C_OI^T e1`` with
-    ``C_OI = R3(u) R1(i) R3(W)``, MODEL.md Table IV); ``u = u0 + n t``,
+    ``C_OI = R3(u) R1(i) R3(W)``, docs/model.md eqs. 37, 105); ``u = u0 + n t``,
     ``W = W0 + W_dot t``. ``v = a n (-sin u p + cos u q)``: the circular velocity in
     the current (precessing) plane, without the ``W_dot z x r`` term of ``dr/dt``
     (see :mod:`toolkit.sim.orbit`).
@@ -148,7 +148,7 @@ def wrap_pi(a: float) -> float:
 
 
 # ============================================================================================
-# rigid body with three reaction wheels (eqs. 33-36)
+# rigid body with three reaction wheels (eqs. 33-34, 102-104; quaternions for eqs. 35-36)
 # ============================================================================================
 
 
@@ -370,7 +370,7 @@ def attitude_sensor_array(C_BL: np.ndarray, nu: np.ndarray, out: np.ndarray) -> 
 
 
 # ============================================================================================
-# control (eqs. 37-40)
+# control (eqs. 38-40, 112-113)
 # ============================================================================================
 
 
@@ -388,7 +388,7 @@ def pid_torque(
     ``e = wrap(theta_com - theta_hat)`` (3-2-1 Euler angles of B rel. L, ``cmd`` = theta_com);
     ``w_err = w_com - w_hat`` with ``w_com = C_BL_hat (0, -n, 0)``: the LVLH
     rate in body axes, so ``w_err = -omega_BL_hat`` and the derivative term
-    damps the rate relative to LVLH (MODEL.md: omega_BL = omega_BI - C_BL omega_LI).
+    damps the rate relative to LVLH (docs/model.md eqs. 35, 112: omega_BL = omega_BI - C_BL omega_LI).
     ``integ`` (3,) accumulates ``e * T_ctrl`` including the current sample
     (rectangle rule at the controller rate). Saturation per axis when
     ``pf[PF_MAXTQ] > 0``, with conditional integration: the integral of an axis

@@ -1,6 +1,6 @@
 """Circular Keplerian orbit: ECI position/velocity, LVLH frame, optional J2 nodal drift.
 
-MODEL.md Table IV: ``C_OI = R3(u) R1(i) R3(W)``, ``u = w_per + u_0 + n t``, node
+docs/model.md eqs. 37, 105-107 (Table IV values: sec. 9.1): ``C_OI = R3(u) R1(i) R3(W)``, ``u = w_per + u_0 + n t``, node
 fixed unless ``[orbit].j2_nodal_drift`` (then ``W = W_0 + W_dot t`` with
 ``W_dot = -1.5 n J2 (R/a)^2 cos i``). LVLH from position and velocity with
 :func:`toolkit.rotations.lvlh_dcm`. The compiled scalar twin used inside the
