@@ -15,7 +15,8 @@ Is a filter overconfident? (:func:`overconfidence`)
     chi-square bound for the number of independent samples the window holds (its length
     over twice the normalized error's correlation time), or above 1.5; or its mean NIS
     above the chi-square bound for the number of axis-corrections (innovations of a
-    consistent filter are white).
+    consistent filter are white). An excess under 5 % in RMS/sigma or 10 % in NIS is not
+    flagged, however significant (:data:`MIN_RMS_RATIO_EXCESS`, :data:`MIN_NIS_EXCESS`).
 """
 
 from __future__ import annotations
@@ -42,6 +43,11 @@ EARLY_NIS_FACTOR = 20.0
 GATED_LIMIT = 0.5
 #: two-sided 95 %: the upper bound is the 97.5 % quantile
 QUANTILE = 0.975
+#: excesses below these are not called overconfidence, however many samples make them
+#: significant: a real noise model matches to a few per cent at best (a Basilisk run of
+#: 17,600 corrections has a mean NIS 1.3 % above its dof and RMS/sigma 0.96-1.06)
+MIN_RMS_RATIO_EXCESS = 1.05
+MIN_NIS_EXCESS = 1.10
 
 
 @dataclass(frozen=True, slots=True)
@@ -229,6 +235,7 @@ def overconfidence(
                 continue
             r = float(np.sqrt(np.mean(zf**2)))
             bound, n_eff = rms_ratio_bound(t_s, z)
+            bound = max(bound, MIN_RMS_RATIO_EXCESS)
             if r > bound:
                 rule = (
                     f"RMS/sigma above {RMS_RATIO_LIMIT} over the window"
@@ -243,6 +250,7 @@ def overconfidence(
         mean_dof = total_dof / np.count_nonzero(ok)
         # sum of NIS ~ chi-square(sum of dof): the bound on the mean per correction
         bound = float(stats.chi2.ppf(QUANTILE, total_dof)) / np.count_nonzero(ok)
+        bound = max(bound, MIN_NIS_EXCESS * mean_dof)
         if mean > bound:
             out["nis"] = {
                 "mean": mean,
