@@ -200,14 +200,18 @@ def test_writer_rejects_bad_input(tmp_path):
         write_recording(tmp_path / "a.mcap", {"/gyro": cd})
     with pytest.raises(InputError, match="/sensors/horizon"):
         write_recording(tmp_path / "a.mcap", {S.HORIZON.topic: cd})
-    with pytest.raises(InputError, match="does not exist"):
-        write_recording(tmp_path / "nodir" / "a.mcap", {S.GYRO.topic: cd})
     neg = S.ChannelData(S.GYRO, np.array([-1], np.int64), np.zeros((1, 3)))
     with pytest.raises(InputError, match="negative"):
         write_recording(tmp_path / "a.mcap", {S.GYRO.topic: neg})
     with pytest.raises(InputError, match="together"):
         write_recording(tmp_path / "a.mcap", {S.GYRO.topic: cd}, pose_t_ns=np.array([1]))
     assert list(tmp_path.iterdir()) == []
+    # a missing directory is created, as for every output
+    write_recording(tmp_path / "new" / "dir" / "a.mcap", {S.GYRO.topic: cd})
+    assert (tmp_path / "new" / "dir" / "a.mcap").is_file()
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(InputError, match="is a file, not a directory"):
+        write_recording(tmp_path / "f" / "a.mcap", {S.GYRO.topic: cd})
 
 
 def test_event_like_objects_and_levels(tmp_path):

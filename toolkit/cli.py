@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from toolkit import __version__
-from toolkit.errors import EXIT_BUG, ToolkitError
+from toolkit.errors import EXIT_BUG, EXIT_USAGE, ToolkitError
 
 
 def _scenario(args: argparse.Namespace):
@@ -29,9 +29,19 @@ def _scenario(args: argparse.Namespace):
     return load_scenario(args.scenario, **over)
 
 
+def _outputs(*flag_paths: tuple[str, str | None]) -> None:
+    """Refuse unusable output paths before any work (the writers check again when writing)."""
+    from toolkit.atomic import check_output
+
+    for flag, path in flag_paths:
+        if path is not None:
+            check_output(path, flag=flag)
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from toolkit.flight import print_sim_summary, simulate_recording
 
+    _outputs(("-o", args.output))
     summary = simulate_recording(_scenario(args), Path(args.output), progress=not args.quiet)
     print_sim_summary(summary)
     return 0
@@ -85,6 +95,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 def _cmd_import(args: argparse.Namespace) -> int:
     from toolkit.telemetry.importer import run_import
 
+    _outputs(("-o", args.output))
     return run_import(
         Path(args.input),
         Path(args.output),
@@ -96,6 +107,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
 def _cmd_covariance(args: argparse.Namespace) -> int:
     from toolkit.analysis.covariance import run_covariance_study
 
+    _outputs(("--json", args.json), ("--rrd", args.rrd))
     return run_covariance_study(
         _scenario(args),
         t_update_s=args.t_update,
@@ -109,6 +121,7 @@ def _cmd_covariance(args: argparse.Namespace) -> int:
 def _cmd_montecarlo(args: argparse.Namespace) -> int:
     from toolkit.analysis.montecarlo import run_montecarlo_cli
 
+    _outputs(("-o", args.output), ("--rrd", args.rrd))
     return run_montecarlo_cli(
         _scenario(args),
         runs=args.runs,
@@ -226,19 +239,58 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _interrupted() -> str:
+    """What an interrupt left behind: the output set is renamed at the very end, or never."""
+    from toolkit import atomic
+
+    s = atomic.last_set()
+    if s is not None and s.renamed:
+        done = ", ".join(str(p) for p in s.renamed)
+        return (
+            f"toolkit: interrupted while putting the outputs in place; complete: {done}; "
+            "the others were not written (no file is ever half-written under its name)"
+        )
+    return (
+        "toolkit: interrupted; none of this command's outputs was written (temporary files removed)"
+    )
+
+
+def _sigterm(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # the same clean-up as Ctrl-C (temporary files removed)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``toolkit`` console script."""
+    """Entry point of the ``toolkit`` console script.
+
+    Every output of one command belongs to one set (``toolkit.atomic.output_set``):
+    they appear together when the command returns, or none does when it fails.
+    """
+    import signal
+
+    from toolkit import atomic
+
     args = build_parser().parse_args(argv)
+    old = signal.getsignal(signal.SIGTERM)
     try:
-        return int(args.func(args))
+        signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:  # not the main thread (tests): keep the default
+        old = None
+    try:
+        with atomic.output_set():
+            return int(args.func(args))
     except ToolkitError as err:
         print(f"toolkit: error: {err}", file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt:
-        print(
-            "toolkit: interrupted; no partial output was left under a final name", file=sys.stderr
-        )
+        print(_interrupted(), file=sys.stderr)
         return 130
+    except MemoryError as err:  # the input asked for more than the machine has
+        print(
+            f"toolkit: error: not enough memory for this command ({err or 'MemoryError'}); "
+            "ask for less (a shorter --duration, a smaller input)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     except BrokenPipeError:
         return 0
     except Exception as err:  # a bug: one line plus where to report, traceback only on request
@@ -253,6 +305,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return EXIT_BUG
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":  # pragma: no cover

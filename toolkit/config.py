@@ -475,12 +475,19 @@ def _check_scenario(s: Scenario, where: str) -> None:
             f"period 1/attitude_sensor_hz, got {s.estimator.t_update_s}"
         )
     try:
-        epoch_ns_of(s.scenario.epoch_utc)
+        epoch = epoch_ns_of(s.scenario.epoch_utc)
     except ValueError as exc:
         raise ConfigError(
             f"{where}: [scenario].epoch_utc must be an ISO 8601 UTC time after 1970 like "
             f"2026-03-20T00:00:00Z ({exc})"
         ) from None
+    # recordings carry int64 ns since 1970: the whole run must end before 2262-04-11
+    if epoch + s.scenario.duration_s * 1e9 >= 2.0**63:
+        raise ConfigError(
+            f"{where}: [scenario].duration_s = {s.scenario.duration_s:g} s runs past 2262-04-11 "
+            f"from the epoch {s.scenario.epoch_utc} (recording times are int64 ns since 1970); "
+            "simulate a shorter span"
+        )
 
 
 _SECTIONS: dict[str, type] = {

@@ -124,8 +124,7 @@ def simulate_recording(scenario: Scenario, out_path: Path, *, progress: bool = F
     from toolkit.telemetry.writer import Event, write_recording
 
     sim = simulate(scenario, onboard=make_onboard(scenario), progress=progress)
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path = Path(out_path)  # the writer creates a missing directory (toolkit.atomic)
     ws = write_recording(
         out_path,
         sim.channels,

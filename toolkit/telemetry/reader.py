@@ -30,7 +30,7 @@ import zstandard
 from numba import njit
 from numpy.typing import NDArray
 
-from toolkit import NS_PER_S
+from toolkit import NS_PER_S, atomic
 from toolkit.config import FilterConfig, utc_of_ns
 from toolkit.errors import ConfigError, InputError
 from toolkit.telemetry import foxglove as F
@@ -521,12 +521,14 @@ def _read_summary(b: bytes) -> tuple[_Summary | None, str | None]:
 
 
 def _load(path: Path) -> bytes:
-    if not path.exists():
+    src = atomic.readable(path)
+    if not src.exists():
         raise InputError(f"{path}: recording not found; check the path")
-    if not path.is_file():
+    if not src.is_file():
         raise InputError(f"{path}: not a file; give an .mcap recording")
     try:
-        with open(path, "rb") as fh:  # read-only: the input is never modified
+        # an output of this command still under its temporary name reads as written
+        with open(atomic.readable(path), "rb") as fh:  # read-only: never modified
             b = fh.read()
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None

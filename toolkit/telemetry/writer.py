@@ -42,7 +42,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from toolkit import __version__
-from toolkit.atomic import atomic_path
+from toolkit.atomic import atomic_path, check_output
 from toolkit.config import FilterConfig
 from toolkit.errors import InputError
 from toolkit.telemetry import foxglove as F
@@ -146,13 +146,6 @@ def _check_epoch(
     return epoch_ns
 
 
-def _check_output_dir(path: Path) -> None:
-    if path.parent.exists() and not path.parent.is_dir():
-        raise InputError(f"{path}: {path.parent} is a file, not a directory; choose another path")
-    if not path.parent.is_dir():
-        raise InputError(f"{path}: output directory {path.parent} does not exist; create it first")
-
-
 # --- writer --------------------------------------------------------------------------------
 
 
@@ -174,12 +167,12 @@ def write_recording(
     pose_t_ns (P,) int64 ns and pose_q_BL (P, 4) scalar-last q_BL (B rel. LVLH) add the
     ``foxglove.PoseInFrame`` channel; ``events`` (objects with ``t_ns, level, text``) the
     ``foxglove.Log`` channel. ``chunk_size`` is the uncompressed chunk size (bytes) after
-    which a chunk is closed. ``epoch_ns``: ns since the Unix epoch of t = 0 (every
+    which a chunk is closed. A missing output directory is created; an existing output
+    that is not a regular file is refused (:mod:`toolkit.atomic`). ``epoch_ns``: ns since the Unix epoch of t = 0 (every
     ``t_ns`` here is relative to it; the file's log times are ``epoch_ns + t_ns``).
     The file appears under ``path`` only when complete.
     """
-    path = Path(path)
-    _check_output_dir(path)
+    path = check_output(path)  # refuse devices, FIFOs, directories before any work
     if chunk_size < 1:
         raise InputError(f"{path}: chunk_size must be >= 1, got {chunk_size}")
     chans = _check_channels(path, channels)
@@ -199,7 +192,6 @@ def write_recording(
             f.chunk(stream, span, comp)
         counts = f.finish(table, stream)
         size = f.pos
-    _fsync_dir(path.parent)
     per_topic = {c.topic: int(n) for c, n in zip(table, counts.tolist(), strict=True)}
     t_start = int(stream.t[0]) - epoch_ns if len(stream.t) else 0
     t_end = int(stream.t.max()) - epoch_ns if len(stream.t) else 0
@@ -211,19 +203,6 @@ def write_recording(
         t_end_ns=t_end,
         epoch_ns=epoch_ns,
     )
-
-
-def _fsync_dir(d: Path) -> None:
-    try:
-        dfd = os.open(d, os.O_RDONLY)
-    except OSError:  # pragma: no cover - some filesystems do not allow opening directories
-        return
-    try:
-        os.fsync(dfd)
-    except OSError:  # pragma: no cover
-        pass
-    finally:
-        os.close(dfd)
 
 
 # --- channel table and message records ---------------------------------------------------------
