@@ -126,16 +126,16 @@ CASES = [
         "a.mcap",
         _bytes(lambda b: b[: len(b) // 2]),
         ["replay", "{in}", "-q", "-o", "{tmp}/o.rrd"],
-        2,
-        "damaged and nothing of it is readable (truncated or corrupt record at byte",
+        3,  # the check groups before the cut are kept: a partial replay
+        None,
     ),
     (
         "replay-corrupt-only-chunk",
         "a.mcap",
         _bytes(_chunk_flip),
         ["replay", "{in}", "-q", "-o", "{tmp}/o.rrd"],
-        2,
-        "unusable (CRC mismatch)",
+        3,  # the chunk's intact check groups are kept: a partial replay
+        None,
     ),
     ("info-corrupt-summary", "a.mcap", _bytes(_summary_flip), ["info", "{in}"], 3, None),
     (

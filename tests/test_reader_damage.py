@@ -1,4 +1,4 @@
-"""Damaged recordings: truncated, corrupted, summary-less. Partial results, exact counts, nothing invented.
+"""Damaged recordings: every intact message recovered, exact or honest counts, nothing invented.
 
 The reference for what a damaged file still holds is the intact file, read with the
 mcap library (its summary's chunk indexes and its own chunk parser).
@@ -7,6 +7,7 @@ mcap library (its summary's chunk indexes and its own chunk parser).
 from __future__ import annotations
 
 import struct
+import zlib
 from collections import Counter
 from pathlib import Path
 
@@ -22,10 +23,12 @@ from test_telemetry_fixtures import synthetic_channels, synthetic_events, synthe
 
 from toolkit.config import filter_config, load_scenario
 from toolkit.errors import InputError
+from toolkit.telemetry import schema as S
 from toolkit.telemetry.reader import read_recording
 from toolkit.telemetry.writer import write_recording
 
 DURATION_S = 120.0
+DATA = Path(__file__).parent / "data"
 
 
 @pytest.fixture(scope="module")
@@ -51,9 +54,7 @@ def intact(tmp_path_factory):
         summ = rd.get_summary()
         topic_of = {cid: c.topic for cid, c in summ.channels.items()}
         chunks = []
-        for ci in (
-            summ.chunk_indexes
-        ):  # per chunk: byte range and message count per topic (mcap's parser)
+        for ci in summ.chunk_indexes:  # per chunk: byte range, message count per topic
             fh.seek(ci.chunk_start_offset + 9)
             ch = Chunk.read(ReadDataStream(fh))
             cnt = Counter(
@@ -71,6 +72,12 @@ def intact(tmp_path_factory):
     )
 
 
+def _write(tmp_path: Path, blob: bytes, name: str = "d.mcap") -> Path:
+    p = tmp_path / name
+    p.write_bytes(bytes(blob))
+    return p
+
+
 def _check_subset(data, intact) -> dict[str, int]:
     """Every recovered row is an original row (as a multiset); returns kept counts per topic."""
     kept = {}
@@ -81,10 +88,10 @@ def _check_subset(data, intact) -> dict[str, int]:
     return kept
 
 
-def _expected_complete(intact, cut: int) -> Counter:
+def _expected_in(intact, keep) -> Counter:
     exp: Counter = Counter()
-    for _a, b, cnt in intact["chunks"]:
-        if b <= cut:
+    for a, b, cnt in intact["chunks"]:
+        if keep(a, b):
             exp.update(cnt)
     return exp
 
@@ -97,60 +104,56 @@ def _read(path: Path):
         return None
 
 
-def test_cut_at_half_recovers_every_complete_chunk(intact, tmp_path):
+def test_cut_at_half_keeps_every_complete_chunk_and_the_cut_chunks_head(intact, tmp_path):
     cut = len(intact["blob"]) // 2
-    p = tmp_path / "half.mcap"
-    p.write_bytes(intact["blob"][:cut])
-    data = read_recording(p)
+    data = read_recording(_write(tmp_path, intact["blob"][:cut]))
     rep = data.report
-    assert rep.damaged and any("nothing readable after byte" in d for d in rep.damage)
+    assert rep.damaged and any("it is cut" in d for d in rep.damage)
     kept = _check_subset(data, intact)
-    exp = _expected_complete(intact, cut)
-    for topic in intact["chans"]:
-        assert kept.get(topic, 0) == exp[topic], topic
-        # a prefix: everything up to the last recovered time is there
-        orig = intact["chans"][topic]
-        got = data.channels[topic]
+    exp = _expected_in(intact, lambda a, b: b <= cut)
+    for topic, orig in intact["chans"].items():
+        assert kept.get(topic, 0) >= exp[topic], topic
+        got = data.channels[topic]  # a prefix: everything up to the last recovered time
         np.testing.assert_array_equal(got.t_ns, orig.t_ns[: len(got)])
         np.testing.assert_array_equal(got.values, orig.values[: len(got)])
     assert data.scenario_toml is not None and data.filter_config is not None  # the head survives
-    assert rep.lost_bytes > 0
+    # nothing says how much followed the cut: a lower bound, an open lost span of real width
+    assert not rep.counts_exact and rep.lost_time_span_open
+    a, z = rep.lost_time_span_ns
+    last = max(int(cd.t_ns[-1]) for cd in data.channels.values() if len(cd))
+    assert a <= last + 10**9 and z > a
+    assert rep.input_summary(data.total_messages)["lost_messages"] is None  # not a fake exact 0
 
 
 @pytest.mark.parametrize("with_summary", [True, False])
-def test_corrupt_middle_chunk_loses_only_that_chunk(intact, tmp_path, with_summary):
+def test_corrupt_middle_chunk_loses_only_damaged_groups(intact, tmp_path, with_summary):
     k = len(intact["chunks"]) // 2
     a, b, cnt = intact["chunks"][k]
     blob = bytearray(intact["blob"])
     mid = (a + b) // 2
     blob[mid : mid + 8] = bytes(x ^ 0xFF for x in blob[mid : mid + 8])
-    if not with_summary:  # drop the summary: sequential scan, counts from the message indexes
+    if not with_summary:  # drop the summary: counts from the chunk's message indexes
         blob = blob[: intact["summary_start"]]
-    p = tmp_path / "mid.mcap"
-    p.write_bytes(bytes(blob))
-    data = read_recording(p)
+    data = read_recording(_write(tmp_path, blob))
     rep = data.report
-    assert rep.damaged
-    assert any(f"chunk at byte {a}" in d for d in rep.damage)
+    assert rep.damaged and any(f"chunk at byte {a}" in d for d in rep.damage)
     kept = _check_subset(data, intact)
+    others = _expected_in(intact, lambda x, y: x != a)
     for topic in intact["chans"]:
         n0 = len(intact["chans"][topic])
-        assert kept[topic] == n0 - cnt[topic]
+        assert kept[topic] >= others[topic]  # every other chunk, whole
         lost = rep.dropped_per_topic.get(topic, {}).get("damaged", 0)
-        assert lost == cnt[topic]
-        assert kept[topic] + lost == n0
-    assert rep.lost_bytes >= b - a
-    t0 = min(int(intact["chans"][t].t_ns.min()) for t in intact["chans"])
-    assert rep.lost_time_span_ns is not None and rep.lost_time_span_ns[0] >= t0
+        assert kept[topic] + lost == n0, topic  # exact: summary or message indexes
+        assert rep.exact_per_topic[topic]
+    assert rep.counts_exact == with_summary or rep.counts_exact
+    assert sum(kept.values()) >= sum(others[t] for t in intact["chans"])
 
 
 def test_no_summary_section_is_not_damage(intact, tmp_path):
     blob = bytearray(intact["blob"])
     fpos = len(blob) - 8 - 29
     struct.pack_into("<QQI", blob, fpos + 9, 0, 0, 0)  # footer: "no summary"
-    p = tmp_path / "nosum.mcap"
-    p.write_bytes(bytes(blob))
-    data = read_recording(p)
+    data = read_recording(_write(tmp_path, blob))
     assert not data.report.damaged, data.report.damage
     for topic, cd in intact["chans"].items():
         np.testing.assert_array_equal(data.channels[topic].values, cd.values)
@@ -159,12 +162,123 @@ def test_no_summary_section_is_not_damage(intact, tmp_path):
 def test_bad_summary_crc_falls_back_to_scan(intact, tmp_path):
     blob = bytearray(intact["blob"])
     blob[intact["summary_start"] + 20] ^= 0x55
-    p = tmp_path / "crc.mcap"
-    p.write_bytes(bytes(blob))
-    data = read_recording(p)
+    data = read_recording(_write(tmp_path, blob))
     assert data.report.damaged and any("CRC" in d for d in data.report.damage)
     for topic, cd in intact["chans"].items():
         assert len(data.channels[topic]) == len(cd)
+
+
+def test_summary_with_valid_crc_but_wrong_offsets(intact, tmp_path):
+    """A chunk index pointing at the wrong byte (CRC recomputed) loses nothing: the data is
+    scanned, the summary only counts."""
+    blob = bytearray(intact["blob"])
+    n = len(blob)
+    fpos = n - 8 - 29
+    pos = intact["summary_start"]
+    while pos < fpos:
+        op, ln = struct.unpack_from("<BQ", blob, pos)
+        if op == 0x08:
+            off = struct.unpack_from("<Q", blob, pos + 9 + 16)[0]
+            struct.pack_into("<Q", blob, pos + 9 + 16, off + 123)
+        pos += 9 + ln
+    crc = zlib.crc32(
+        bytes(blob[fpos : fpos + 25]), zlib.crc32(bytes(blob[intact["summary_start"] : fpos]))
+    )
+    struct.pack_into("<I", blob, fpos + 25, crc)
+    data = read_recording(_write(tmp_path, blob))
+    assert not data.report.damaged, data.report.damage
+    for topic, cd in intact["chans"].items():
+        np.testing.assert_array_equal(data.channels[topic].values, cd.values)
+
+
+@pytest.mark.parametrize("edit", ["delete", "insert"])
+def test_deletion_or_insertion_inside_a_chunk_keeps_the_next_chunk(intact, tmp_path, edit):
+    k = len(intact["chunks"]) // 2
+    a, b, cnt = intact["chunks"][k]
+    blob = bytearray(intact["blob"])
+    mid = (a + b) // 2
+    if edit == "delete":
+        del blob[mid : mid + 10]
+    else:
+        blob[mid:mid] = b"\x00\x05\x07"
+    data = read_recording(_write(tmp_path, blob))
+    rep = data.report
+    kept = _check_subset(data, intact)
+    others = _expected_in(intact, lambda x, y: x != a)
+    for topic in intact["chans"]:
+        n0 = len(intact["chans"][topic])
+        assert kept[topic] >= others[topic], topic  # the next chunk is not lost with it
+        lost = rep.dropped_per_topic.get(topic, {}).get("damaged", 0)
+        assert kept[topic] + lost == n0  # the moved summary still counts exactly
+    assert rep.counts_exact and any("moved" in i or "bytes from where" in i for i in rep.issues)
+
+
+def test_one_byte_inserted_before_the_first_chunk(intact, tmp_path):
+    """The channel table survives (its summary copy is found where the insertion moved it)."""
+    first = intact["chunks"][0][0]
+    blob = bytearray(intact["blob"])
+    ch = blob.find(b"/sensors/horizon")  # inside a channel record
+    assert 0 < ch < first
+    blob[ch + 3 : ch + 3] = b"\x42"
+    data = read_recording(_write(tmp_path, blob))
+    for topic, cd in intact["chans"].items():
+        np.testing.assert_array_equal(data.channels[topic].values, cd.values)
+    assert data.report.counts_exact
+
+
+def test_a_kept_duplicate_is_not_a_loss(tmp_path):
+    rng = np.random.default_rng(4)
+    chans = synthetic_channels(20.0, rng)
+    g = chans[S.GYRO.topic]
+    dup = S.ChannelData(
+        S.GYRO, np.insert(g.t_ns, 5, g.t_ns[5]), np.insert(g.values, 5, g.values[5], axis=0)
+    )
+    chans[S.GYRO.topic] = dup
+    p = tmp_path / "dup.mcap"
+    write_recording(p, chans)
+    data = read_recording(p)
+    rep = data.report
+    assert not rep.damaged and rep.lost_messages() == 0 and rep.counts_exact
+    s = rep.input_summary(data.total_messages)
+    assert s["lost_messages"] == 0 and s["duplicates_dropped"] == 1
+
+
+def test_a_channel_that_lost_everything_is_still_counted(tmp_path):
+    """The sun channel's two messages sit in one chunk; destroying it leaves the channel
+    listed with 0 kept and exactly 2 lost."""
+    rng = np.random.default_rng(5)
+    chans = synthetic_channels(60.0, rng)
+    sun = chans[S.SUN.topic]
+    chans[S.SUN.topic] = S.ChannelData(S.SUN, sun.t_ns[:2], sun.values[:2])
+    p = tmp_path / "sun.mcap"
+    write_recording(p, chans, chunk_size=8192)
+    blob = bytearray(p.read_bytes())
+    with open(p, "rb") as fh:
+        ci = make_reader(fh).get_summary().chunk_indexes[0]
+    for i in range(ci.chunk_start_offset + 60, ci.chunk_start_offset + ci.chunk_length):
+        blob[i] = 0  # the first chunk's compressed data, gone
+    data = read_recording(_write(tmp_path, blob))
+    rep = data.report
+    assert rep.messages_per_topic[S.SUN.topic] == 0
+    assert rep.dropped_per_topic[S.SUN.topic]["damaged"] == 2 and rep.exact_per_topic[S.SUN.topic]
+
+
+def test_old_files_without_check_records_keep_unverified_messages(tmp_path):
+    """A recording written before format 2 has no check records: a damaged chunk keeps the
+    messages that parse, decode and are in time order, flagged unverified."""
+    blob = bytearray((DATA / "legacy_v1_paper_60s.mcap").read_bytes())
+    with open(DATA / "legacy_v1_paper_60s.mcap", "rb") as fh:
+        ci = make_reader(fh).get_summary().chunk_indexes[0]
+    i = ci.chunk_start_offset + ci.chunk_length - 200
+    blob[i] ^= 0x01
+    data = read_recording(_write(tmp_path, blob))
+    rep = data.report
+    assert rep.damaged
+    if rep.unverified_messages:  # zstd decoded past the flip: values may be wrong, and said so
+        assert any("cannot be verified" in x for x in rep.issues)
+        assert (
+            rep.input_summary(data.total_messages)["unverified_messages"] == rep.unverified_messages
+        )
 
 
 damage_ops = st.lists(
@@ -189,9 +303,7 @@ def test_random_damage_never_invents_and_never_crashes(intact, tmp_path, cut, op
         touched.append((at, at + len(junk)))
     cut_at = n if cut is None else int(cut * n)
     blob = blob[:cut_at]
-    p = tmp_path / "rand.mcap"
-    p.write_bytes(bytes(blob))
-    data = _read(p)
+    data = _read(_write(tmp_path, blob, "rand.mcap"))
     if data is None:
         return
     rep = data.report
@@ -199,26 +311,20 @@ def test_random_damage_never_invents_and_never_crashes(intact, tmp_path, cut, op
     changed = bytes(blob) != intact["blob"]
     for topic in intact["chans"]:
         n0 = len(intact["chans"][topic])
-        drops = sum(
-            v for r, v in rep.dropped_per_topic.get(topic, {}).items() if r != "out_of_order_fixed"
-        )
-        assert kept.get(topic, 0) + drops <= n0 + 0  # nothing counted twice
+        lost = rep.dropped_per_topic.get(topic, {}).get("damaged", 0)
+        assert kept.get(topic, 0) + lost <= n0  # nothing counted twice
         if kept.get(topic, 0) < n0:
             assert rep.damaged or rep.unknown_topics, (topic, rep.damage)
+        if rep.exact_per_topic.get(topic):
+            assert kept.get(topic, 0) + lost == n0, (topic, rep.damage)  # exact means exact
     if not changed:
         assert not rep.damaged
-    summary_intact = cut_at == n and all(b <= intact["summary_start"] for _, b in touched)
-    if summary_intact:  # exact accounting from the summary's statistics
-        for topic in intact["chans"]:
-            n0 = len(intact["chans"][topic])
-            drops = sum(rep.dropped_per_topic.get(topic, {}).values())
-            assert kept.get(topic, 0) + drops == n0, (topic, rep.dropped_per_topic.get(topic))
+    assert rep.lost_messages_min <= sum(len(c) for c in intact["chans"].values()) * 2
     head_end = intact["chunks"][0][0]
-    if summary_intact or not any(a < head_end for a, _ in touched):
+    if not any(a < head_end for a, _ in touched):
         # every chunk that no damage touched (and that lies before the cut) is recovered
-        exp: Counter = Counter()
-        for a, b, cnt in intact["chunks"]:
-            if b <= cut_at and not any(x < b and y > a for x, y in touched):
-                exp.update(cnt)
+        exp = _expected_in(
+            intact, lambda a, b: b <= cut_at and not any(x < b and y > a for x, y in touched)
+        )
         for topic in intact["chans"]:
             assert kept.get(topic, 0) >= exp[topic], (topic, rep.damage)

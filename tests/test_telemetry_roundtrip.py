@@ -18,8 +18,8 @@ from toolkit import __version__
 from toolkit.config import filter_config, load_scenario
 from toolkit.errors import InputError
 from toolkit.telemetry import metadata as M
-from toolkit.telemetry import reader as R
 from toolkit.telemetry import records as R_
+from toolkit.telemetry import recover as R
 from toolkit.telemetry import schema as S
 from toolkit.telemetry import writer as W
 from toolkit.telemetry.reader import read_filter_config, read_recording, require_channels
@@ -280,7 +280,7 @@ def test_compiled_kernels_match_python_reference():
         [recs.reshape(-1), np.frombuffer(b"\x03" + (5).to_bytes(8, "little") + b"abcde", np.uint8)]
     )
     for fn in (R._walk_records, R._walk_records.py_func):
-        chan, logt, poff, plen, oop, ooff, olen, bad = fn(buf)
+        chan, logt, poff, plen, roff, oop, ooff, olen, bad = fn(buf)
         assert bad == -1 and set(chan.tolist()) == {4}
         np.testing.assert_array_equal(logt, chans[S.GYRO.topic].t_ns)
         assert oop.tolist() == [3] and olen.tolist() == [5]

@@ -18,9 +18,12 @@ from numpy.typing import NDArray
 from toolkit import NS_PER_S
 
 POSE_SCHEMA = "foxglove.PoseInFrame"
+FRAME_SCHEMA = "foxglove.FrameTransform"
 LOG_SCHEMA = "foxglove.Log"
-#: frame id of the truth pose (the orientation is q_BL: body relative to LVLH)
+#: frame id of the truth pose and the parent of every frame transform (LVLH)
 POSE_FRAME_ID = "lvlh"
+#: the truth body frame (child of "lvlh"); an estimate's body frame is "body_<filter>"
+BODY_FRAME_ID = "body"
 
 #: foxglove.Log levels (Log.Level enum values)
 LOG_LEVELS: dict[str, int] = {
@@ -77,6 +80,39 @@ def pose_payloads(t_ns: NDArray[np.int64], q_BL: NDArray[np.float64]) -> list[by
         o.x, o.y, o.z, o.w = x, y, z, w
         out.append(m.SerializeToString())
     return out
+
+
+def frame_payloads(
+    t_ns: NDArray[np.int64], q_BL: NDArray[np.float64], child_frame_id: str
+) -> list[bytes]:
+    """foxglove.FrameTransform payloads: parent "lvlh", ``child_frame_id``, no translation.
+
+    ``rotation`` = q_BL (x, y, z, w): with the toolkit's passive quaternions, q_BL read as
+    an active rotation maps body axes into LVLH (C_LB), which is what a transform from
+    the parent "lvlh" to the child frame means to Foxglove and Rerun (a test checks the
+    body x axis lands where C_BL says).
+    """
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+
+    out = []
+    for t, (x, y, z, w) in zip(t_ns.tolist(), q_BL.tolist(), strict=True):
+        m = FrameTransform(parent_frame_id=POSE_FRAME_ID, child_frame_id=child_frame_id)
+        _stamp(m.timestamp, t)
+        m.translation.SetInParent()  # explicit zero translation
+        r = m.rotation
+        r.x, r.y, r.z, r.w = x, y, z, w
+        out.append(m.SerializeToString())
+    return out
+
+
+def decode_frame(payload: bytes) -> tuple[str, str, tuple[float, float, float, float]]:
+    """(parent, child, rotation x y z w) of a foxglove.FrameTransform payload."""
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+
+    m = FrameTransform()
+    m.ParseFromString(payload)
+    r = m.rotation
+    return m.parent_frame_id, m.child_frame_id, (r.x, r.y, r.z, r.w)
 
 
 def event_payloads(events: Sequence[EventLike], t_ns: Sequence[int] | None = None) -> list[bytes]:

@@ -24,8 +24,13 @@ OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x01, 0x02, 0x03, 0x04
 OP_CHUNK, OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT = 0x06, 0x07, 0x08, 0x09
 OP_ATTACHMENT_INDEX, OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX = 0x0A, 0x0B, 0x0C, 0x0D
 OP_SUMMARY_OFFSET, OP_DATA_END = 0x0E, 0x0F
-#: the highest opcode the spec defines (0x80-0xFF are reserved for private records)
+#: the highest opcode the spec defines (0x80-0xFF are reserved for application extensions)
 OP_LAST = OP_DATA_END
+#: the toolkit's check record inside chunks (an application extension: other readers skip
+#: it): message count u32 and CRC-32 u32 of the message records since the previous check
+#: record (or the chunk start). A chunk whose CRC fails keeps exactly the groups that pass.
+OP_CHECK = 0x80
+CHECK_LEN = 9 + 8
 
 #: opcode + length (the prefix of every record)
 RECORD_PREFIX = 1 + 8
@@ -207,6 +212,18 @@ def data_end(data_crc: int) -> bytes:
 def footer_head(summary_start: int, summary_offset_start: int) -> bytes:
     """The footer up to its CRC (the summary CRC covers the summary and these bytes)."""
     return struct.pack("<BQQQ", OP_FOOTER, 20, summary_start, summary_offset_start)
+
+
+def check(count: int, crc: int) -> bytes:
+    """A check record over the ``count`` message records before it (CRC-32 of their bytes)."""
+    return record(OP_CHECK, struct.pack("<II", count, crc))
+
+
+def parse_check(b: bytes | memoryview, s: int, e: int) -> tuple[int, int]:
+    """(message count, CRC-32) of a check record."""
+    if e - s != 8:
+        raise RecordError("check record length is not 8")
+    return struct.unpack_from("<II", b, s)
 
 
 def message_dtype(payload_size: int) -> np.dtype:

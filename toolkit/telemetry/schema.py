@@ -195,6 +195,13 @@ POSE_TOPIC = (
     "/truth/pose"  # foxglove.PoseInFrame: attitude of B in frame "lvlh" (orientation = q_BL)
 )
 EVENTS_TOPIC = "/events"  # foxglove.Log: eclipse entry/exit, outages, start/end
+#: foxglove.FrameTransform: the truth body frame "body" in "lvlh" (rotation = q_BL)
+FRAME_TOPIC = "/truth/frame"
+
+
+def estimate_frame_topic(filter_name: str) -> str:
+    """The optional channel of a filter's estimated attitude (foxglove.FrameTransform)."""
+    return f"/estimate/{filter_name}/frame"
 
 
 # --- protobuf descriptors, built in code (no protoc needed) ----------------------------------

@@ -53,12 +53,49 @@ from toolkit.telemetry.foxglove import LOG_LEVELS, POSE_FRAME_ID, Event, EventLi
 from toolkit.telemetry.schema import ChannelData
 
 LIBRARY = f"toolkit/{__version__}"
+#: uncompressed bytes after which a chunk closes: 128 KiB (benchmarks/bench_io.py measured
+#: read speed and file size against it; one damaged chunk then costs ~40 s of a paper
+#: recording at most, a silent corruption one check group)
+CHUNK_SIZE = 128 * 1024
+#: uncompressed bytes of message records after which a check record closes a group
+CHECK_GROUP_SIZE = 2048
+#: check groups per zstd block: the compressor flushes a block after every this many groups,
+#: so a reader whose zstd stream breaks still gets every block before the break (each
+#: flush costs ~0.6 % of file size at 8 KiB)
+GROUPS_PER_BLOCK = 4
 ZSTD_LEVEL = 3  # fixed: the level is part of the byte-for-byte determinism
 COMPRESSION = "zstd"
 #: kept for callers of the previous layout; the names live in :mod:`.metadata`
 FILTER_METADATA_NAME = M.FILTER_NAME
 USER_METADATA_NAME = M.USER_NAME
 MAGIC = R.MAGIC
+
+
+@dataclass(frozen=True, slots=True)
+class FrameChannel:
+    """An extra ``foxglove.FrameTransform`` channel: ``child_frame_id`` in "lvlh" over time.
+
+    ``t_ns`` (N,) int64 ns since the epoch; ``q_BL`` (N, 4) scalar-last, B rel. LVLH.
+    """
+
+    topic: str
+    child_frame_id: str
+    t_ns: NDArray[np.int64]
+    q_BL: NDArray[np.float64]
+
+
+def estimate_frame(filter_name: str, t_ns: Any, q_BL: Any) -> FrameChannel:
+    """The optional channel of a filter's estimated attitude for 3D viewers.
+
+    Topic ``/estimate/<filter>/frame``, child frame ``body_<filter>`` in ``lvlh``, so
+    Foxglove's 3D panel and Rerun show it beside the truth ``body`` frame.
+    """
+    return FrameChannel(
+        topic=S.estimate_frame_topic(filter_name),
+        child_frame_id=f"{F.BODY_FRAME_ID}_{filter_name}",
+        t_ns=np.asarray(t_ns, dtype=np.int64).reshape(-1),
+        q_BL=np.asarray(q_BL, dtype=np.float64),
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,6 +153,32 @@ def _check_pose(
     return t, q
 
 
+def _check_frames(
+    path: Path, frames: Sequence[FrameChannel], chans: list[ChannelData]
+) -> list[FrameChannel]:
+    reserved = {c.topic for c in chans} | {S.POSE_TOPIC, S.FRAME_TOPIC, S.EVENTS_TOPIC}
+    seen: set[str] = set()
+    out = []
+    for fr in frames:
+        if not isinstance(fr, FrameChannel):
+            raise InputError(f"{path}: frames must be FrameChannel (see writer.estimate_frame)")
+        if fr.topic in reserved or fr.topic in seen or not fr.topic.startswith("/"):
+            raise InputError(f"{path}: frame channel topic {fr.topic!r} is taken or invalid")
+        seen.add(fr.topic)
+        t = np.asarray(fr.t_ns, dtype=np.int64).reshape(-1)
+        q = np.asarray(fr.q_BL, dtype=np.float64)
+        if q.shape != (len(t), 4):
+            raise InputError(
+                f"{path}: {fr.topic}: q_BL must have shape ({len(t)}, 4), got {q.shape}"
+            )
+        if len(t) and (int(t.min()) < 0 or np.any(np.diff(t) < 0)):
+            raise InputError(f"{path}: {fr.topic}: t_ns must be >= 0 and ascending")
+        if not np.all(np.isfinite(q)):
+            raise InputError(f"{path}: {fr.topic}: q_BL has NaN or inf")
+        out.append(FrameChannel(fr.topic, fr.child_frame_id, t, q))
+    return out
+
+
 def _check_epoch(
     path: Path,
     epoch_ns: Any,
@@ -159,13 +222,16 @@ def write_recording(
     events: Sequence[EventLike] = (),
     pose_t_ns: np.ndarray | None = None,
     pose_q_BL: np.ndarray | None = None,
-    chunk_size: int = 1 << 20,
+    chunk_size: int = CHUNK_SIZE,
     epoch_ns: int = 0,
+    frames: Sequence[FrameChannel] = (),
 ) -> WriteSummary:
     """Write ``channels`` (topic -> ChannelData) to the MCAP recording ``path``, atomically.
 
     pose_t_ns (P,) int64 ns and pose_q_BL (P, 4) scalar-last q_BL (B rel. LVLH) add the
-    ``foxglove.PoseInFrame`` channel; ``events`` (objects with ``t_ns, level, text``) the
+    ``foxglove.PoseInFrame`` channel ``/truth/pose`` and the ``foxglove.FrameTransform``
+    channel ``/truth/frame`` (parent ``lvlh``, child ``body``); ``frames`` adds more
+    FrameTransform channels (:func:`estimate_frame`: a filter's estimated attitude); ``events`` (objects with ``t_ns, level, text``) the
     ``foxglove.Log`` channel. ``chunk_size`` is the uncompressed chunk size (bytes) after
     which a chunk is closed. A missing output directory is created; an existing output
     that is not a regular file is refused (:mod:`toolkit.atomic`). ``epoch_ns``: ns since the Unix epoch of t = 0 (every
@@ -180,7 +246,8 @@ def write_recording(
     epoch_ns = _check_epoch(path, epoch_ns, chans, events, pose_t_ns)
     user = {str(k): str(v) for k, v in (metadata or {}).items()}
 
-    table = _channel_table(chans, events, pose_t_ns, pose_q_BL, epoch_ns)
+    frames = _check_frames(path, frames, chans)
+    table = _channel_table(chans, events, pose_t_ns, pose_q_BL, epoch_ns, frames)
     stream = _time_ordered(table)
     spans = _chunk_spans(stream.end_off, chunk_size)
     compressed = _compress_chunks(stream, spans)
@@ -228,8 +295,10 @@ def _channel_table(
     pose_t_ns: NDArray[np.int64] | None,
     pose_q_BL: NDArray[np.float64] | None,
     epoch_ns: int,
+    frames: Sequence[FrameChannel] = (),
 ) -> list[_Channel]:
-    """Schemas, channels and message records: toolkit channels, then pose, then events.
+    """Schemas, channels and message records: toolkit channels, then the truth pose and
+    frame, the extra frames, then events.
 
     Each channel gets its own schema record (ids count from 1 in this order); log
     times (and the foxglove messages' stamps) are ``epoch_ns + t``.
@@ -253,11 +322,24 @@ def _channel_table(
         )
     variable: list[tuple[str, Any, NDArray[np.int64], list[bytes]]] = []
     if pose_t_ns is not None and pose_q_BL is not None:
+        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
         from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
+        t_abs = pose_t_ns + epoch_ns
+        variable.append((S.POSE_TOPIC, PoseInFrame, pose_t_ns, F.pose_payloads(t_abs, pose_q_BL)))
         variable.append(
-            (S.POSE_TOPIC, PoseInFrame, pose_t_ns, F.pose_payloads(pose_t_ns + epoch_ns, pose_q_BL))
+            (
+                S.FRAME_TOPIC,
+                FrameTransform,
+                pose_t_ns,
+                F.frame_payloads(t_abs, pose_q_BL, F.BODY_FRAME_ID),
+            )
         )
+    for fr in frames:
+        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+
+        payloads = F.frame_payloads(fr.t_ns + epoch_ns, fr.q_BL, fr.child_frame_id)
+        variable.append((fr.topic, FrameTransform, fr.t_ns, payloads))
     if events:
         from foxglove_schemas_protobuf.Log_pb2 import Log
 
@@ -360,14 +442,48 @@ def _chunk_spans(end_off: NDArray[np.int64], chunk_size: int) -> list[tuple[int,
     return list(zip(bounds[:-1], bounds[1:], strict=True))
 
 
-def _compress_chunks(stream: _Stream, spans: list[tuple[int, int]]) -> list[tuple[bytes, int, int]]:
-    """(compressed bytes, CRC of the uncompressed bytes, uncompressed size) per chunk."""
+@dataclass(slots=True)
+class _ChunkData:
+    compressed: bytes
+    crc: int  # CRC-32 of the uncompressed bytes
+    size: int  # uncompressed bytes
+    offsets: NDArray[np.int64]  # offset of each message record in the uncompressed bytes
 
-    def one(ab: tuple[int, int]) -> tuple[bytes, int, int]:
-        a, b = ab
-        raw = stream.data[stream.start(a) : int(stream.end_off[b - 1])].tobytes()
-        comp = zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(raw)
-        return comp, zlib.crc32(raw), len(raw)
+
+def _chunk_records(stream: _Stream, a: int, b: int) -> tuple[list[bytes], NDArray[np.int64]]:
+    """The uncompressed records of chunk [a, b), per check group (message records, then a
+    check record over them; groups of about CHECK_GROUP_SIZE bytes), and each message
+    record's offset in the chunk."""
+    lo = stream.start(a)
+    end_rel = stream.end_off[a:b] - lo
+    groups = _chunk_spans(end_rel, CHECK_GROUP_SIZE)
+    mv = memoryview(stream.data)
+    parts: list[bytes] = []
+    n_before = np.zeros(b - a, dtype=np.int64)  # check records before each message
+    for k, (ga, gb) in enumerate(groups):
+        seg = mv[lo + (int(end_rel[ga - 1]) if ga else 0) : lo + int(end_rel[gb - 1])]
+        parts.append(bytes(seg) + R.check(gb - ga, zlib.crc32(seg)))
+        n_before[ga:gb] = k
+    offsets = end_rel - stream.length[a:b] + n_before * R.CHECK_LEN
+    return parts, offsets
+
+
+def _compress_chunks(stream: _Stream, spans: list[tuple[int, int]]) -> list[_ChunkData]:
+    """Each chunk's records, compressed (zstd at the fixed level), with CRC and offsets."""
+
+    def one(ab: tuple[int, int]) -> _ChunkData:
+        groups, offsets = _chunk_records(stream, *ab)
+        size = sum(len(g) for g in groups)
+        co = zstandard.ZstdCompressor(level=ZSTD_LEVEL).compressobj(size=size)
+        out: list[bytes] = []
+        crc = 0
+        for k, g in enumerate(groups):
+            crc = zlib.crc32(g, crc)
+            out.append(co.compress(g))
+            if (k + 1) % GROUPS_PER_BLOCK == 0 and k + 1 < len(groups):
+                out.append(co.flush(zstandard.COMPRESSOBJ_FLUSH_BLOCK))
+        out.append(co.flush())
+        return _ChunkData(b"".join(out), crc, size, offsets)
 
     # zstandard releases the GIL: compress chunks on both cores (output does not depend on it)
     with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
@@ -426,17 +542,17 @@ class _McapFile:
         off = self.write(rec)
         self.attachment_index.append(R.attachment_index(off, len(rec), name, media_type, len(data)))
 
-    def chunk(self, stream: _Stream, span: tuple[int, int], comp: tuple[bytes, int, int]) -> None:
+    def chunk(self, stream: _Stream, span: tuple[int, int], comp: _ChunkData) -> None:
         """One chunk of records [a, b) and its MessageIndex records (one per channel in it)."""
         a, b = span
-        data, crc, usize = comp
+        data, crc, usize = comp.compressed, comp.crc, comp.size
         t = stream.t[a:b]
         t0, t1 = int(t.min()), int(t.max())
         chunk_off = self.write(R.chunk_head(t0, t1, usize, crc, COMPRESSION, len(data)))
         self.write(data)
         chunk_len = self.pos - chunk_off
         mi_start = self.pos
-        rel = stream.end_off[a:b] - stream.length[a:b] - stream.start(a)  # offsets in the chunk
+        rel = comp.offsets  # offsets of the message records in the uncompressed chunk
         ch = stream.ch[a:b]
         offsets: list[tuple[int, int]] = []
         for c in np.unique(ch).tolist():
