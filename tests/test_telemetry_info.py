@@ -71,3 +71,30 @@ def test_run_info_json_and_exit_codes(rec, tmp_path, capsys):
         info_dict(bad)
     assert main(["info", str(bad)]) == EXIT_USAGE
     assert "not an MCAP file" in capsys.readouterr().err
+
+
+def test_info_times_the_viewer_channels_too(rec, tmp_path):
+    """/truth/pose, /truth/frame and /events get rate, time span and drop count like the rest."""
+    p, chans = rec
+    d = info_dict(p)
+    for topic in (S.POSE_TOPIC, S.FRAME_TOPIC):
+        c = d["channels"][topic]
+        assert c["messages"] == 400 and c["rate_hz"] == pytest.approx(1.0)
+        assert c["first_ns"] == 10**9 and c["last_ns"] == 400 * 10**9 and c["dropped"] == {}
+    ev = d["channels"][S.EVENTS_TOPIC]
+    assert ev["schema"] == "foxglove.Log" and ev["messages"] >= 2 and ev["first_ns"] is not None
+    # a damaged chunk: the pose channel's losses show up in its own row
+    blob = bytearray(p.read_bytes())
+    from mcap.reader import make_reader
+
+    with open(p, "rb") as fh:
+        ci = make_reader(fh).get_summary().chunk_indexes[3]
+    for i in range(ci.chunk_start_offset + 60, ci.chunk_start_offset + ci.chunk_length):
+        blob[i] = 0
+    q = tmp_path / "dmg.mcap"
+    q.write_bytes(bytes(blob))
+    d2 = info_dict(q)
+    assert d2["damaged"] and d2["counts_exact"]
+    assert d2["channels"][S.POSE_TOPIC]["dropped"].get("damaged", 0) > 0
+    lost = sum(c["dropped"].get("damaged", 0) for c in d2["channels"].values())
+    assert lost == d2["lost_messages_min"]

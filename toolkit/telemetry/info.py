@@ -7,10 +7,15 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from toolkit import NS_PER_S
 from toolkit.errors import EXIT_DAMAGED, EXIT_OK
+from toolkit.telemetry import foxglove as F
 from toolkit.telemetry import schema as S
 from toolkit.telemetry.reader import read_recording
+
+_FOREIGN = {S.POSE_TOPIC: F.POSE_SCHEMA, S.EVENTS_TOPIC: F.LOG_SCHEMA}
 
 
 def info_dict(path: Path) -> dict[str, Any]:
@@ -38,12 +43,22 @@ def info_dict(path: Path) -> dict[str, Any]:
             "gaps": [list(g) for g in rep.gaps.get(topic, [])],
             "dropped": rep.dropped_per_topic.get(topic, {}),
         }
-    for topic, schema_name in (
-        (S.POSE_TOPIC, "foxglove.PoseInFrame"),
-        (S.EVENTS_TOPIC, "foxglove.Log"),
-    ):
-        if topic in rep.messages_per_topic:
-            channels[topic] = {"schema": schema_name, "messages": rep.messages_per_topic[topic]}
+    other = dict(data.other_t_ns)
+    if S.EVENTS_TOPIC in rep.messages_per_topic:
+        other[S.EVENTS_TOPIC] = np.array([e.t_ns for e in data.events], dtype=np.int64)
+    for topic, t in other.items():  # the viewer-facing channels: counted and timed too
+        n = len(t)
+        t0 = int(t.min()) if n else None
+        t1 = int(t.max()) if n else None
+        channels[topic] = {
+            "schema": _FOREIGN.get(topic, F.FRAME_SCHEMA),
+            "messages": n,
+            "rate_hz": (n - 1) / ((t1 - t0) / NS_PER_S) if n > 1 and t1 != t0 else None,
+            "first_ns": t0,
+            "last_ns": t1,
+            "gaps": [],
+            "dropped": rep.dropped_per_topic.get(topic, {}),
+        }
     for topic, n in rep.unknown_topics.items():
         channels[topic] = {"schema": "unknown (skipped)", "messages": n}
     scenario_name = None
@@ -63,6 +78,12 @@ def info_dict(path: Path) -> dict[str, Any]:
         "damage": list(rep.damage),
         "lost_bytes": rep.lost_bytes,
         "lost_time_span_ns": list(rep.lost_time_span_ns) if rep.lost_time_span_ns else None,
+        "lost_time_span_open": rep.lost_time_span_open,
+        "lost_messages_min": rep.lost_messages_min,
+        "counts_exact": rep.counts_exact,
+        "unverified_messages": rep.unverified_messages,
+        "epoch_ns": data.epoch_ns,
+        "epoch_utc": data.epoch_utc,
         "issues": list(rep.issues),
     }
 
@@ -89,7 +110,7 @@ def run_info(path: Path, as_json: bool) -> int:
             "channel", no_wrap=True, min_width=18
         )  # topics stay whole; schema may shrink
         tab.add_column("schema")
-        for col in ("messages", "rate Hz", "first s", "last s", "gaps"):
+        for col in ("messages", "rate Hz", "first s", "last s", "gaps", "lost"):
             tab.add_column(col, justify="right", no_wrap=True)
         for topic, c in d["channels"].items():
             rate = c.get("rate_hz")
@@ -101,6 +122,7 @@ def run_info(path: Path, as_json: bool) -> int:
                 _t(c.get("first_ns")),
                 _t(c.get("last_ns")),
                 str(len(c.get("gaps", []))),
+                str(c.get("dropped", {}).get("damaged", 0)),
             )
         con.print(tab)
         for name, keys in d["metadata"].items():
@@ -110,5 +132,9 @@ def run_info(path: Path, as_json: bool) -> int:
         for line in d["damage"]:
             con.print(f"[red]damage[/red] {line}")
         if d["damaged"]:
-            con.print(f"[red]damaged: {d['lost_bytes']} bytes lost[/red]")
+            how = "" if d["counts_exact"] else " at least"
+            con.print(
+                f"[red]damaged: {d['lost_bytes']} bytes,{how} {d['lost_messages_min']} messages "
+                "lost[/red]"
+            )
     return EXIT_DAMAGED if d["damaged"] else EXIT_OK

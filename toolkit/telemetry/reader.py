@@ -138,6 +138,8 @@ class RecordingData:
     epoch_ns: int = 0
     #: message counts of the channels recovered but not decoded (foxglove frames and poses)
     other_topics: dict[str, int] = field(default_factory=dict)
+    #: their log times (ns since the epoch, file order)
+    other_t_ns: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def epoch_utc(self) -> str:
@@ -319,6 +321,7 @@ def _finish(path: Path, sc: Scan, validate: bool) -> RecordingData:
     channels: dict[str, ChannelData] = {}
     events: list[Event] = []
     other: dict[str, int] = {}
+    other_t: dict[str, np.ndarray] = {}
     for _cid, (_sid, topic, _enc) in sorted(sc.channels.items()):
         if topic not in sc.by_topic:  # a channel that lost every message is still listed
             sc.topic_of(_cid)
@@ -329,6 +332,7 @@ def _finish(path: Path, sc: Scan, validate: bool) -> RecordingData:
         if acc.kind in ("pose", "frame"):
             rep.messages_per_topic[topic] = acc.count
             other[topic] = acc.count
+            other_t[topic] = np.concatenate(acc.t) - epoch if acc.t else np.zeros(0, np.int64)
             continue
         if not sc.wants(topic):
             continue
@@ -403,6 +407,7 @@ def _finish(path: Path, sc: Scan, validate: bool) -> RecordingData:
         total_messages=sc.total,
         epoch_ns=epoch,
         other_topics=other,
+        other_t_ns=other_t,
     )
 
 

@@ -420,7 +420,10 @@ class Scan:
                 self.orphan_blocks.append((data, w.take(sel)))
                 continue
             acc.count += len(sel)
-            if acc.kind in ("unknown", "pose", "frame") or not self.wants(self.channels[cid][1]):
+            if acc.kind in ("pose", "frame"):  # times only: for rates and spans
+                acc.t.append(w.logt[sel])
+                continue
+            if acc.kind == "unknown" or not self.wants(self.channels[cid][1]):
                 continue
             if acc.kind == "events":
                 for t, o, n in zip(
@@ -588,6 +591,22 @@ def _record_ok(b: bytes, pos: int, end: int, channels: dict | None = None) -> in
         return -1
 
 
+def _chunk_head_ok(b: bytes, pos: int) -> bool:
+    """A chunk header (fields up to its data) parses at ``pos``, whatever its length says."""
+    if pos + _SIG_BACK + 8 > len(b) or b[pos] != R.OP_CHUNK:
+        return False
+    c = R.Cursor(b, pos + R.RECORD_PREFIX + 28, len(b))
+    try:
+        return c.str() in ("zstd", "lz4", "")
+    except RecordError:
+        return False
+
+
+def _follows(b: bytes, pos: int, end: int) -> bool:
+    """What starts at ``pos`` is the end, a valid record, or a chunk cut by the file's end."""
+    return pos == end or _record_ok(b, pos, end) > 0 or _chunk_head_ok(b, pos)
+
+
 def next_chunk(b: bytes, frm: int, end: int) -> int:
     """Offset of the next chunk record at or after ``frm`` that parses, or -1."""
     best = -1
@@ -619,7 +638,7 @@ def resync(b: bytes, frm: int, end: int, channels: dict) -> int:
         e = _record_ok(b, p, end, channels)
         if e < 0:
             continue
-        if e == end or e == stop or _record_ok(b, e, end, channels) > 0:
+        if e == stop or _follows(b, e, end):
             return p
     return stop
 
@@ -640,6 +659,8 @@ def _mi_chain(b: bytes, pos: int, end: int, channels: dict) -> tuple[int, dict[i
             break
         if channels and cid not in channels:
             break
+        if not _follows(b, e, end):
+            break  # its length leads nowhere valid: bytes were deleted or inserted in it
         out[cid] = ent
         pos = e
     return pos, out
@@ -677,6 +698,8 @@ def scan(b: bytes, sc: Scan, summary: Summary | None) -> int:
     while pos < end:
         e = _record_ok(b, pos, end)
         op = b[pos]
+        if e > 0 and op != R.OP_CHUNK and not _follows(b, e, end):
+            e = -1  # a length that leads nowhere valid is not trusted (see resync)
         if e < 0 or op not in _DATA_OPS:
             if op == R.OP_CHUNK:  # a chunk whose header holds but whose length overruns
                 nxt = _damaged_chunk(b, sc, pos, end)
@@ -686,7 +709,7 @@ def scan(b: bytes, sc: Scan, summary: Summary | None) -> int:
             if 0x80 <= op:  # a private record: skip it when what follows is valid
                 try:
                     _, _, pe = R.record_at(b, pos, end)
-                    if pe == end or _record_ok(b, pe, end) > 0:
+                    if _follows(b, pe, end):
                         pos = pe
                         continue
                 except RecordError:
@@ -712,7 +735,7 @@ def scan(b: bytes, sc: Scan, summary: Summary | None) -> int:
         try:
             if op == R.OP_CHUNK:
                 ch = R.parse_chunk(b, pos, end)
-                follow = ch.end == end or _record_ok(b, ch.end, end) > 0
+                follow = _follows(b, ch.end, end)
                 if not follow:  # its length is wrong: bytes were deleted or inserted
                     nxt = _damaged_chunk(b, sc, pos, end)
                     pos = nxt if nxt is not None else resync(b, pos + 1, end, sc.channels)
