@@ -15,7 +15,8 @@ damaged chunk still holds is judged with python-zstandard's stream decoder. Scor
   reader returned, over all such messages (target >= 90 %);
 - ``invented``: returned rows that are not rows of the original file (target 0).
 
-Run ``python tests/fuzz_damage.py [N]`` for the table of a run of N files.
+Run ``python tests/fuzz_damage.py [N] [duration_s] [chunk_KiB]`` for the table of a run
+of N files (default 2000 files of a 600 s recording in the writer's default chunks).
 """
 
 from __future__ import annotations
@@ -65,10 +66,12 @@ class Intact:
     topics: tuple[str, ...] = ()
 
 
-def make_intact(path: Path, duration_s: float = 600.0, seed: int = 21) -> Intact:
+def make_intact(
+    path: Path, duration_s: float = 600.0, seed: int = 21, chunk_size: int | None = None
+) -> Intact:
     """A synthetic recording written by the toolkit writer, described with the mcap library."""
     from toolkit.config import filter_config, load_scenario
-    from toolkit.telemetry.writer import write_recording
+    from toolkit.telemetry.writer import CHUNK_SIZE, write_recording
 
     rng = np.random.default_rng(seed)
     sc = load_scenario("paper")
@@ -83,6 +86,7 @@ def make_intact(path: Path, duration_s: float = 600.0, seed: int = 21) -> Intact
         pose_t_ns=pt,
         pose_q_BL=pq,
         epoch_ns=1_773_964_800_000_000_000,
+        chunk_size=chunk_size or CHUNK_SIZE,
     )
     return describe(path, chans)
 
@@ -342,4 +346,9 @@ def _row(name: str, s: Score) -> str:
 
 if __name__ == "__main__":
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
-    print(table(run(n)))
+    dur = float(sys.argv[2]) if len(sys.argv) > 2 else 600.0
+    kib = int(sys.argv[3]) if len(sys.argv) > 3 else None
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = make_intact(Path(tmp) / "intact.mcap", dur, chunk_size=kib * 1024 if kib else None)
+        print(f"{n} files of a {dur:.0f} s recording, {len(rec.chunks)} chunks")
+        print(table(run(n, intact=rec)))

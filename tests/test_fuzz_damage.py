@@ -14,7 +14,9 @@ from fuzz_damage import CATEGORIES, make_intact, run, table
 
 @pytest.fixture(scope="module")
 def intact(tmp_path_factory):
-    return make_intact(tmp_path_factory.mktemp("fuzz") / "intact.mcap")
+    # 300 s in 64 KiB chunks: the same layout as the writer's default, half the bytes per
+    # file, so 2,000 reads fit the suite's time (tests/fuzz_damage.py runs any size)
+    return make_intact(tmp_path_factory.mktemp("fuzz") / "intact.mcap", 300.0, chunk_size=64 * 1024)
 
 
 def _check(scores) -> None:

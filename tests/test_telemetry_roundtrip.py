@@ -302,7 +302,10 @@ def test_readme_documents_every_field():
             assert f"`{f.name}`" in text, f"{ch.topic}.{f.name} missing from recordings/README.md"
     for name in (
         S.POSE_TOPIC,
+        S.FRAME_TOPIC,
         S.EVENTS_TOPIC,
+        "/estimate/<filter>/frame",
+        "toolkit.time",
         S.METADATA_NAME,
         W.FILTER_METADATA_NAME,
         S.ATTACHMENT_NAME,

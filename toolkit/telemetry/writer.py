@@ -53,9 +53,11 @@ from toolkit.telemetry.foxglove import LOG_LEVELS, POSE_FRAME_ID, Event, EventLi
 from toolkit.telemetry.schema import ChannelData
 
 LIBRARY = f"toolkit/{__version__}"
-#: uncompressed bytes after which a chunk closes: 128 KiB (benchmarks/bench_io.py measured
-#: read speed and file size against it; one damaged chunk then costs ~40 s of a paper
-#: recording at most, a silent corruption one check group)
+#: uncompressed bytes after which a chunk closes: 128 KiB, chosen by measurement
+#: (``benchmarks/bench_io.py chunks``: the smallest file of 16 KiB-1 MiB; reading 1.3x
+#: slower at 64 KiB, 3.3x at 16 KiB, the same at 256 KiB). At the paper's rates a chunk
+#: holds ~85 s: a break in its zstd stream loses the rest of it (~40 s on average),
+#: a bit flip zstd decodes past loses one check group (~1.3 s)
 CHUNK_SIZE = 128 * 1024
 #: uncompressed bytes of message records after which a check record closes a group
 CHECK_GROUP_SIZE = 2048
@@ -247,6 +249,10 @@ def write_recording(
     user = {str(k): str(v) for k, v in (metadata or {}).items()}
 
     frames = _check_frames(path, frames, chans)
+    if frames and max((int(f.t_ns.max()) for f in frames if len(f.t_ns)), default=0) + epoch_ns > (
+        M.MAX_LOG_TIME_NS
+    ):
+        raise InputError(f"{path}: a frame channel's epoch_ns + t passes 2**63 - 1 ns")
     table = _channel_table(chans, events, pose_t_ns, pose_q_BL, epoch_ns, frames)
     stream = _time_ordered(table)
     spans = _chunk_spans(stream.end_off, chunk_size)
