@@ -6,8 +6,9 @@ ratios. Run: ``python benchmarks/bench_io.py [duration_s]``.
 
 ``python benchmarks/bench_io.py chunks [duration_s]`` measures the writer's chunk size
 instead: for each uncompressed chunk size, the file size, the read time (without the
-content checks, best of 5 interleaved, as a ratio to the default in the same run) and what one damaged chunk costs
-(its mean span in seconds of telemetry: the most a bit flip that breaks zstd loses).
+content checks, best of 5 interleaved, as a ratio to the default in the same run) and
+what one damaged chunk costs (its mean span in seconds of telemetry: the most a bit flip
+that breaks zstd loses).
 """
 
 from __future__ import annotations

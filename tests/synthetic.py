@@ -114,11 +114,14 @@ def make_data(
     meas_offset_s: float = 0.0,
     truth_noise: dict | None = None,
     euler_offset_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    input_axes: np.ndarray | None = None,
 ) -> Synthetic:
     """One seeded run of gyro and attitude-sensor data (noise per ``truth_noise`` or ``cfg``).
 
     ``euler_offset_deg``: mean roll, pitch, yaw of the body about LVLH (the wobble is
     added to it), for attitudes far from Earth pointing (e.g. pitch near 90 deg).
+    ``input_axes``: the gyro's input-axis matrix A (eq. 3): ``phi = A theta + ...``
+    (scale factors on the diagonal, misalignments off it); identity by default.
     """
     noise = dict(sigma_v=cfg.sigma_v, sigma_u=cfg.sigma_u, sigma_e=cfg.sigma_e, sigma_n=cfg.sigma_n)
     if truth_noise:
@@ -148,7 +151,8 @@ def make_data(
     bias = b0 + np.cumsum(alpha, axis=0)  # b_k, k = 1..n
     b_prev = np.vstack([b0, bias[:-1]])
     e = se * rng.normal(size=(n + 1, 3))
-    phi = theta + tg * b_prev + beta + (e[1:] - e[:-1])
+    a = np.eye(3) if input_axes is None else np.asarray(input_axes, dtype=float)
+    phi = theta @ a.T + tg * b_prev + beta + (e[1:] - e[:-1])
     gyro_t = k[1:].astype(np.int64) * tg_ns
 
     n_per = int(round(t_att_s / tg))
@@ -197,26 +201,53 @@ def slice_inputs(inp: FilterInputs, t_lo_ns: int, t_hi_ns: int) -> FilterInputs:
     )
 
 
+#: modules whose compiled functions make up the filters (the engine, its hooks, the geometry)
+KERNEL_MODULES = (
+    "toolkit.rotations",
+    "toolkit.estimators.state",
+    "toolkit.estimators.measurements",
+    "toolkit.estimators.engine",
+    "toolkit.estimators.sskf",
+    "toolkit.estimators.ekf",
+    "toolkit.estimators.ekf_cal",
+)
+
+
 @contextlib.contextmanager
 def pure_python_kernels():
-    """Swap every compiled kernel of ``toolkit.estimators._kernels`` for its ``.py_func``.
+    """Swap every compiled function of the filter engine for its ``.py_func``.
 
     ``py_func`` looks its helpers up in the module's globals at call time, so with all
-    of them swapped the whole fold runs as plain Python: the reference the compiled
-    code is compared with.
+    of them swapped (and the hook tuples rebuilt from py_funcs) the whole fold runs as
+    plain Python: the reference the compiled code is compared with. ``borrow`` becomes
+    the identity: in Python the hooks index the state's arrays themselves.
     """
+    import importlib
+
     from numba.core.registry import CPUDispatcher
 
-    from toolkit.estimators import _kernels
+    from toolkit.estimators.state import Hooks
 
-    saved = {k: v for k, v in vars(_kernels).items() if isinstance(v, CPUDispatcher)}
+    saved: list[tuple[object, str, object]] = []
     try:
-        for k, v in saved.items():
-            setattr(_kernels, k, v.py_func)
+        for name in KERNEL_MODULES:
+            mod = importlib.import_module(name)
+            for k, v in list(vars(mod).items()):
+                if isinstance(v, CPUDispatcher):
+                    saved.append((mod, k, v))
+                    setattr(mod, k, v.py_func)
+                elif isinstance(v, Hooks):
+                    saved.append((mod, k, v))
+                    setattr(mod, k, Hooks(*(getattr(h, "py_func", h) for h in v)))
+        state = importlib.import_module("toolkit.estimators.state")
+        engine = importlib.import_module("toolkit.estimators.engine")
+        for mod in (state, engine):
+            saved.append((mod, "borrow", mod.borrow))
+            mod.borrow = lambda st: st
         yield
     finally:
-        for k, v in saved.items():
-            setattr(_kernels, k, v)
+        for mod, k, v in reversed(saved):
+            setattr(mod, k, v)
 
 
 OUTPUT_FIELDS = (
@@ -232,6 +263,7 @@ OUTPUT_FIELDS = (
     "nis",
     "nis_dof",
     "rejected",
+    "reset",
     "cov_post",
 )
 

@@ -31,10 +31,11 @@ LEGACY_PAPER = {
 def test_every_filter_field_has_keys_with_units() -> None:
     names = {f.name for f in dataclasses.fields(FilterConfig)}
     assert names == set(M.FILTER_KEYS), "add new FilterConfig fields to metadata.FILTER_KEYS"
-    units = ("_s", "_hz", "_rad", "_rad_s", "_rad_sqrt_s", "_rad_s_sqrt_s")
+    units = ("_s", "_hz", "_rad", "_rad_s", "_rad_sqrt_s", "_rad_s_sqrt_s", "_per_sqrt_s")
+    dimensionless = {"nis_gate", "initial_sigma_scale_factor"}  # chi-square bound, a ratio
     for keys in M.FILTER_KEYS.values():
         for k in keys:
-            assert k.endswith(units) or k == "nis_gate", k  # nis_gate is a chi-square bound
+            assert k.endswith(units) or k in dimensionless, k
 
 
 def test_keyed_form_round_trips_exactly() -> None:
@@ -48,8 +49,14 @@ def test_keyed_form_round_trips_exactly() -> None:
 
 def test_legacy_form_still_reads() -> None:
     fc = filter_config(load_scenario("paper"))
-    assert M.encode_filter_legacy(fc) == LEGACY_PAPER
-    assert M.decode_filter({M.FILTER_NAME: LEGACY_PAPER}) == fc
+    enc = M.encode_filter_legacy(fc)
+    assert {k: enc[k] for k in LEGACY_PAPER} == LEGACY_PAPER  # (later fields are added)
+    got = M.decode_filter({M.FILTER_NAME: LEGACY_PAPER})
+    for f in dataclasses.fields(FilterConfig):  # fields an old file has; the rest default
+        if f.name in LEGACY_PAPER:
+            assert getattr(got, f.name) == getattr(fc, f.name), f.name
+        else:
+            assert getattr(got, f.name) == f.default, f.name
     no_lpf = {k: v for k, v in LEGACY_PAPER.items() if k != "lpf_cutoff_hz"}
     assert M.decode_filter(no_lpf).lpf_cutoff_hz == 1.0  # the field's default
 
@@ -62,7 +69,9 @@ def test_legacy_record_of_a_committed_recording() -> None:
     with open(golden, "rb") as fh:
         recs = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
     assert "sigma_n" in recs[M.FILTER_NAME]
-    assert M.decode_filter(recs) == filter_config(load_scenario("paper"))
+    got, ref = M.decode_filter(recs), filter_config(load_scenario("paper"))
+    for name in LEGACY_PAPER:
+        assert getattr(got, name) == getattr(ref, name), name
 
 
 pos = st.floats(1e-12, 1e3, allow_nan=False, allow_infinity=False)

@@ -316,6 +316,7 @@ def _finish(path: Path, sc: Scan, validate: bool) -> RecordingData:
     epoch = _resolve_epoch(sc)
     fc = _filter_config(sc, rep)
     t_gyro_s = fc.t_gyro_s if fc is not None else None
+    gyro_range = V.gyro_range_from_metadata(md)  # None: no range stated, nothing saturates
     _losses(sc, rep)
 
     channels: dict[str, ChannelData] = {}
@@ -357,7 +358,13 @@ def _finish(path: Path, sc: Scan, validate: bool) -> RecordingData:
         v = np.concatenate(acc.v) if acc.v else np.zeros((0, len(spec.fields)))
         cd = ChannelData(spec, t, v)
         if validate and len(cd):
-            cd, gaps = V.clean_channel(cd, t_gyro_s=t_gyro_s, dropped=dropped, issues=rep.issues)
+            cd, gaps = V.clean_channel(
+                cd,
+                t_gyro_s=t_gyro_s,
+                dropped=dropped,
+                issues=rep.issues,
+                gyro_range_rad_s=gyro_range,
+            )
             if gaps:
                 rep.gaps[topic] = gaps
         channels[topic] = cd
