@@ -86,6 +86,8 @@ class ReadReport:
     lost_messages_min: int = 0
     #: messages kept from damaged chunks that carry no check records (older files)
     unverified_messages: int = 0
+    #: messages known lost whose channel is unknown (in lost_messages_min, not per channel)
+    unattributed_lost: int = 0
 
     def lost_messages(self) -> int:
         """Rows lost (damage, NaN, impossible, conflicting, undecodable); a lower bound
@@ -94,7 +96,7 @@ class ReadReport:
 
     def input_summary(self, total_messages: int) -> dict[str, Any]:
         """The replay summary's ``input`` block (JSON-ready)."""
-        lost = self.lost_messages()
+        lost = self.lost_messages() + self.unattributed_lost
         kept_fixes = {
             k: sum(d.get(k, 0) for d in self.dropped_per_topic.values()) for k in KEPT_FIXES
         }
@@ -301,6 +303,7 @@ def _losses(sc: Scan, rep: ReadReport) -> None:
         if k:
             rep.dropped_per_topic.setdefault(topic, {})["damaged"] = k
     rep.counts_exact = exact
+    rep.unattributed_lost = 0 if sc.stats_counts is not None else sc.unattributed_lost
     rep.lost_messages_min = sum(lost.values()) + (
         0 if sc.stats_counts is not None else sc.unattributed_lost
     )
