@@ -7,6 +7,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 from pathlib import Path
 
@@ -147,14 +148,19 @@ def rerun_rows(path: Path, tmp: Path, timeout_s: float = 300) -> dict[tuple[str,
     """
     exe = _rerun()
     rrd = tmp / (path.stem + ".rrd")
+    # the rerun entry point starts the real binary as a child: run both in their own
+    # process group, and end the group on a hang (killing the wrapper alone leaves it)
+    proc = subprocess.Popen(
+        [exe, "mcap", "convert", str(path), "-o", str(rrd)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
-        subprocess.run(
-            [exe, "mcap", "convert", str(path), "-o", str(rrd)],
-            capture_output=True,
-            text=True,
-            timeout=timeout_s,
-        )
+        proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
         return None
     if not rrd.exists():
         return None
