@@ -223,3 +223,50 @@ def test_t_update_flag_is_checked_against_the_sensors(
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "--t-update" in err and needle in err and "\n" not in err
     assert not (tmp_path / "x.rrd").exists()
+
+
+def test_block_size_changes_nothing(short_recording: Path, tmp_path: Path) -> None:
+    """Replay block by block (toolkit.pipeline): blocks of 37 s, of 500 s and the whole record
+    in one block give the same summary numbers and the same per-sample table, bitwise (the
+    filters resume exactly; samples after the last navigation sample wait for the next block;
+    evaluation carries the last output row across the block edge)."""
+    res = {}
+    for b in (37.0, 500.0, 1e9):
+        js = tmp_path / f"s{b:g}.json"
+        pq = tmp_path / f"t{b:g}.parquet"
+        r = replay_recording(
+            short_recording,
+            ReplayOptions(summary_json_path=js, parquet_path=pq, block_s=b, keep_arrays=False),
+        )
+        d = json.loads(js.read_text())
+        res[b] = (d, pl.read_parquet(pq), r)
+    base_json, base_table, _ = res[1e9]
+
+    def same(a, b, path=""):
+        # the NIS means are sums over the per-block tables: equal to the last bit or two
+        if isinstance(a, dict):
+            assert set(a) == set(b), path
+            for k in a:
+                same(a[k], b[k], f"{path}.{k}")
+        elif isinstance(a, float) and isinstance(b, float):
+            assert a == pytest.approx(b, rel=1e-12, abs=0.0), path
+        else:
+            assert a == b, path
+
+    for b in (37.0, 500.0):
+        d, table, _ = res[b]
+        same(d["filters"], base_json["filters"])
+        assert d["steady_state_window_s"] == base_json["steady_state_window_s"]
+        assert table.equals(base_table), b
+
+
+def test_kept_arrays_equal_a_whole_run(short_recording: Path) -> None:
+    """keep_arrays: the concatenated block outputs equal one run of the filters over all inputs."""
+    res = replay_recording(short_recording, ReplayOptions(block_s=123.0, keep_arrays=True))
+    data = read_recording(short_recording)
+    whole = run_filters(
+        filter_inputs_from_channels(data.channels), res.filter_config, ("sskf", "ekf")
+    )
+    for n, o in whole.items():
+        for f in ("t_ns", "q_BI", "sigma_att_rad", "nis", "cov_post"):
+            np.testing.assert_array_equal(getattr(res.outputs[n], f), getattr(o, f), err_msg=f)

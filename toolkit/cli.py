@@ -59,7 +59,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     result = replay_recording(Path(args.recording), opts)
-    print_summary(result)
+    print_summary(result, stderr=args.summary_json == "-")
     return result.exit_code
 
 

@@ -76,8 +76,31 @@ def replay_channels(channels: Mapping[str, ChannelData]) -> tuple[str, ...]:
     return tuple(need)
 
 
+OUTSIDE_NAV = "{n} attitude-sensor epochs outside the navigation span were not used"
+NO_NAV = "no navigation: the star tracker's ECI frame stands in for LVLH in the views"
+STAR_AND_ANGLES = (
+    "{n} epochs have a star-tracker sample and sensor angles: the star tracker is used there"
+)
+
+
+def count_notes(counts: Mapping[str, int]) -> list[str]:
+    """The notes :func:`filter_inputs_from_channels` gives, from counts accumulated over blocks."""
+    out = []
+    if counts.get("no_nav"):
+        out.append(NO_NAV)
+    if counts.get("star_and_angles"):
+        out.append(STAR_AND_ANGLES.format(n=counts["star_and_angles"]))
+    if counts.get("outside_nav"):
+        out.append(OUTSIDE_NAV.format(n=counts["outside_nav"]))
+    return out
+
+
 def filter_inputs_from_channels(
-    channels: Mapping[str, ChannelData], *, notes: list[str] | None = None
+    channels: Mapping[str, ChannelData],
+    *,
+    notes: list[str] | None = None,
+    counts: dict[str, int] | None = None,
+    init_C_LI: NDArray[np.float64] | None = None,
 ) -> FilterInputs:
     """Build the filters' inputs from the sensor and navigation channels only.
 
@@ -86,6 +109,10 @@ def filter_inputs_from_channels(
     makes its epoch a quaternion measurement (relative to ECI: no navigation needed); where
     horizon angles share that epoch they are not used (counted in ``notes``). Euler epochs
     outside the navigation span are dropped and counted in ``notes``.
+
+    Block by block (:mod:`toolkit.pipeline`): ``counts`` accumulates those counts instead
+    of notes (:func:`count_notes` words them at the end), and ``init_C_LI`` is the LVLH of
+    the recording's first navigation sample rather than the block's.
     """
     notes = notes if notes is not None else []
     gyro = channels[schema.GYRO.topic]
@@ -114,10 +141,10 @@ def filter_inputs_from_channels(
         is_q[iq] = True
         both = is_q & np.isfinite(euler).any(axis=1)
         if both.any():
-            notes.append(
-                f"{int(both.sum())} epochs have a star-tracker sample and sensor angles: the "
-                "star tracker is used there"
-            )
+            if counts is not None:
+                counts["star_and_angles"] = counts.get("star_and_angles", 0) + int(both.sum())
+            else:
+                notes.append(STAR_AND_ANGLES.format(n=int(both.sum())))
         euler[is_q] = np.nan
     if nav is not None and len(nav):
         c_li, ok = lvlh_at(nav, t_meas)
@@ -136,12 +163,15 @@ def filter_inputs_from_channels(
         raise InputError(
             f"channel {schema.NAVIGATION.topic} has no samples; replay needs navigation"
         )
+    if init_C_LI is not None:
+        init = np.asarray(init_C_LI, dtype=np.float64)
     # quaternion samples need no navigation; Euler samples outside its span cannot be used
     keep = ok | is_q
     if not keep.all():
-        notes.append(
-            f"{int((~keep).sum())} attitude-sensor epochs outside the navigation span were not used"
-        )
+        if counts is not None:
+            counts["outside_nav"] = counts.get("outside_nav", 0) + int((~keep).sum())
+        else:
+            notes.append(OUTSIDE_NAV.format(n=int((~keep).sum())))
     return FilterInputs(
         gyro_t_ns=gyro.t_ns,
         gyro_dtheta_B_rad=gyro.cols("dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad"),
@@ -161,12 +191,16 @@ def filter_settings(
     t_update_s: float | None = None,
     overrides: Mapping[str, Any] | None = None,
     notes: list[str] | None = None,
+    span_s: float | None = None,
 ) -> FilterConfig:
     """The filter settings of a replay: the recording's, with the user's overrides, checked
     against the data (the T_up grid rule on the data's sensor period, a T_up no longer than
     the record, the gyro period of the data).
 
-    ``data`` is the reader's RecordingData (``filter_config``, ``scenario_toml``).
+    ``data`` is the reader's RecordingData or RecordingStream (``filter_config``,
+    ``scenario_toml``); ``inputs`` the filters' inputs of the whole record or of its first
+    block (the periods); ``span_s`` the attitude-sensor record's length when it is known
+    beyond ``inputs``.
     """
     notes = notes if notes is not None else []
     cfg = getattr(data, "filter_config", None)
@@ -182,11 +216,12 @@ def filter_settings(
         t_up = float(t_update_s)
         if not (math.isfinite(t_up) and t_up > 0):
             raise ConfigError(f"--t-update must be a positive number of seconds, got {t_update_s}")
-        span_s = (
-            float(inputs.meas_t_ns[-1] - inputs.meas_t_ns[0]) * 1e-9
-            if len(inputs.meas_t_ns)
-            else 0.0
-        )
+        if span_s is None:
+            span_s = (
+                float(inputs.meas_t_ns[-1] - inputs.meas_t_ns[0]) * 1e-9
+                if len(inputs.meas_t_ns)
+                else 0.0
+            )
         if t_up > span_s:
             raise ConfigError(
                 f"--t-update {t_up:g}: longer than the attitude-sensor record in {path} "

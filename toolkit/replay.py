@@ -2,12 +2,15 @@
 
 The filters see only the sensor and navigation channels; truth, when the recording has
 it, is used only to score them. Each stage is one call into the module that owns it:
-read (telemetry.reader), inputs and settings (inputs), filters (estimators.filters),
-evaluation and statistics (analysis), summary (analysis.summary), outputs (views, viz).
+read block by block (telemetry.reader), settings (inputs), filters, evaluation and the
+tables (pipeline, estimators, analysis), summary (analysis.summarize), outputs (views,
+viz). Memory is bounded by the block, whatever the recording's length.
 """
 
 from __future__ import annotations
 
+import itertools
+import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,20 +19,32 @@ from typing import Any
 import polars as pl
 
 from toolkit import atomic
-from toolkit.analysis.evaluation import FilterEvaluation, evaluate_filter
+from toolkit.analysis.evaluation import FilterEvaluation
 from toolkit.analysis.summarize import summarize
 from toolkit.analysis.summary import ReplaySummary
-from toolkit.analysis.tables import filter_table
 from toolkit.config import FilterConfig
 from toolkit.errors import EXIT_DAMAGED, EXIT_INCONSISTENT, EXIT_OK, ConfigError
-from toolkit.estimators.filters import DEFAULT_FILTERS, FILTERS, run_filters
+from toolkit.estimators.filters import DEFAULT_FILTERS, FILTERS
 from toolkit.estimators.types import FilterInputs, FilterOutput
-from toolkit.inputs import filter_inputs_from_channels, filter_settings, replay_channels
+from toolkit.inputs import (
+    count_notes,
+    filter_inputs_from_channels,
+    filter_settings,
+    replay_channels,
+)
+from toolkit.pipeline import BlockReplay, open_for_replay, progress_bar
 from toolkit.report import print_summary
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ReplayOptions:
+    """What a replay runs and writes.
+
+    keep_arrays: keep the filters' outputs, the evaluations, the inputs and the tables in
+    the result (memory grows with the record; the CLI does not keep them); block_s: the
+    recording is read and filtered this many seconds at a time (memory is bounded by it).
+    """
+
     filters: tuple[str, ...] = DEFAULT_FILTERS
     t_update_s: float | None = None
     rrd_path: Path | None = None
@@ -37,55 +52,74 @@ class ReplayOptions:
     summary_json_path: Path | None = None
     progress: bool = False
     filter_overrides: Mapping[str, Any] = field(default_factory=dict)
+    keep_arrays: bool = True
+    block_s: float = 3600.0
+    rrd_budget_mb: float | None = None
+    rrd_window_s: tuple[float, float] | None = None
 
 
 @dataclass(slots=True, kw_only=True)
 class ReplayResult:
+    """A replay: its summary and exit code; the arrays when ``keep_arrays`` asked for them."""
+
     path: Path
     summary: ReplaySummary
-    outputs: dict[str, FilterOutput]
-    evaluations: dict[str, FilterEvaluation]
-    inputs: FilterInputs
     filter_config: FilterConfig
-    tables: dict[str, pl.DataFrame]
     exit_code: int
+    outputs: dict[str, FilterOutput] = field(default_factory=dict)
+    evaluations: dict[str, FilterEvaluation] = field(default_factory=dict)
+    inputs: FilterInputs | None = None
+    tables: dict[str, pl.DataFrame] = field(default_factory=dict)
     rrd_path: Path | None = None
 
 
 def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayResult:
-    """Replay ``path`` through the requested filters; write the .rrd/Parquet/JSON asked for."""
-    from toolkit.telemetry.reader import read_recording, require_channels
-
+    """Replay ``path`` through the requested filters, block by block (toolkit.pipeline);
+    write the .rrd/Parquet/JSON asked for."""
     opts = opts or ReplayOptions()
     path = Path(path)
     check_request(path, opts)
-    data = read_recording(path)
-    require_channels(data, replay_channels(data.channels))
+    rec = open_for_replay(path)
+    blocks = rec.blocks(opts.block_s)
+    first = next(blocks, {})
+    require_channels(rec, first)
     notes: list[str] = []
-    inputs = filter_inputs_from_channels(data.channels, notes=notes)
     cfg = filter_settings(
-        data,
+        rec,
         path,
-        inputs,
+        filter_inputs_from_channels(first, notes=[]),
         t_update_s=opts.t_update_s,
         overrides=opts.filter_overrides,
         notes=notes,
+        span_s=rec.sensor_span_s(),
     )
-    outputs = run_filters(inputs, cfg, opts.filters)
-    ref_sigma = reference_sigma(data)
-    evals = {n: evaluate_filter(o, data.channels, inputs, ref_sigma) for n, o in outputs.items()}
-    summary = summarize(path, data, inputs, cfg, outputs, evals, notes, ref_sigma)
-    result = ReplayResult(
-        path=path,
-        summary=summary,
-        outputs=outputs,
-        evaluations=evals,
-        inputs=inputs,
-        filter_config=cfg,
-        tables={n: filter_table(n, evals[n], outputs[n], inputs, data.epoch_ns) for n in outputs},
-        exit_code=exit_code(summary, data),
-    )
-    write_outputs(result, data, opts)
+    with tempfile.TemporaryDirectory(prefix="toolkit-replay-") as work:
+        run = BlockReplay(
+            opts.filters,
+            cfg,
+            has_truth=rec.has_truth(),
+            reference_sigma_rad=reference_sigma(rec),
+            epoch_ns=rec.epoch_ns,
+            expected_eval=rec.expected_eval_rows(),
+            keep=opts.keep_arrays,
+            workdir=Path(work),
+        )
+        with progress_bar(opts.progress, rec, path) as advance:
+            for block in itertools.chain([first], blocks):
+                run.push(block)
+                advance(block)
+        run.finish()
+        notes += count_notes(run.counts)
+        summary = summarize(path, rec, cfg, run, notes, run.ref_sigma)
+        result = ReplayResult(
+            path=path, summary=summary, filter_config=cfg, exit_code=exit_code(summary, rec)
+        )
+        if opts.keep_arrays:
+            result.outputs = run.kept_outputs()
+            result.inputs = run.kept_inputs()
+            result.evaluations = {n: e for n, e in run.full_evaluations().items()}
+            result.tables = run.kept_tables()
+        write_outputs(result, rec, run, opts)
     return result
 
 
@@ -125,41 +159,49 @@ def check_request(path: Path, opts: ReplayOptions) -> None:
         if n not in FILTERS:
             raise ConfigError(f"--filters: unknown filter '{n}'; choose from {', '.join(FILTERS)}")
     src = path.resolve()
-    for flag, out in (
-        ("-o", opts.rrd_path),
-        ("--parquet", opts.parquet_path),
-        ("--summary-json", opts.summary_json_path),
+    for flag, out, stdout_ok in (
+        ("-o", opts.rrd_path, False),
+        ("--parquet", opts.parquet_path, False),
+        ("--summary-json", opts.summary_json_path, True),
     ):
         if out is None:
             continue
-        out = Path(out)
-        if out.resolve() == src:
+        # refuses a directory, a device, a FIFO, a parent that is a file: before any work
+        target = atomic.check_output(out, flag=flag, allow_stdout=stdout_ok)
+        if not atomic.is_stdout(out) and target.resolve() == src:
             raise ConfigError(
                 f"{flag} {out}: that is the input recording; choose another output name"
             )
-        if out.is_dir():
-            raise ConfigError(f"{flag} {out}: is a directory; give a file name")
-        parent = next((p for p in out.resolve().parents if p.exists()), None)
-        if parent is not None and not parent.is_dir():
-            raise ConfigError(
-                f"{flag} {out}: {parent} is a file, not a directory; choose another path"
+
+
+def write_outputs(result: ReplayResult, rec: Any, run: BlockReplay, opts: ReplayOptions) -> None:
+    """The Parquet table, the summary JSON and the .rrd the options ask for: one output set,
+    renamed together when all are complete (a kill leaves none of them, or all)."""
+    with atomic.output_set():
+        if opts.parquet_path is not None:
+            with atomic.atomic_path(Path(opts.parquet_path), flag="--parquet") as tmp:
+                run.table().sink_parquet(tmp)
+        if opts.summary_json_path is not None:
+            atomic.write_text(
+                opts.summary_json_path,
+                result.summary.to_json(),
+                flag="--summary-json",
+                allow_stdout=True,
             )
+        if opts.rrd_path is not None:
+            from toolkit.views import build_products
+            from toolkit.viz.rerun_log import write_replay_rrd
+
+            view_result, view_data = run.for_views(result, rec)
+            write_replay_rrd(Path(opts.rrd_path), build_products(view_result, view_data))
+            result.rrd_path = Path(opts.rrd_path)
 
 
-def write_outputs(result: ReplayResult, data: Any, opts: ReplayOptions) -> None:
-    """The Parquet table, the summary JSON and the .rrd the options ask for."""
-    if opts.parquet_path is not None:
-        df = pl.concat(list(result.tables.values()), how="diagonal")
-        with atomic.atomic_path(Path(opts.parquet_path)) as tmp:
-            df.write_parquet(tmp)
-    if opts.summary_json_path is not None:
-        atomic.write_text(Path(opts.summary_json_path), result.summary.to_json())
-    if opts.rrd_path is not None:
-        from toolkit.views import build_products
-        from toolkit.viz.rerun_log import write_replay_rrd
+def require_channels(rec: Any, first: Mapping[str, Any]) -> None:
+    """The channels a replay needs, from what the recording lists (one clear line otherwise)."""
+    from toolkit.telemetry.reader import require_channels as need
 
-        write_replay_rrd(Path(opts.rrd_path), build_products(result, data))
-        result.rrd_path = Path(opts.rrd_path)
+    need(rec.head_data(first), replay_channels(rec.listed_channels(first)))
 
 
 __all__ = [

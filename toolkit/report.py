@@ -150,13 +150,14 @@ def summary_markdown(summary: ReplaySummary) -> str:
     return "\n".join(lines)
 
 
-def print_summary(result: Any) -> None:
-    """The readable table on stdout (``result``: a ReplayResult)."""
+def print_summary(result: Any, *, stderr: bool = False) -> None:
+    """The readable table on stdout (``result``: a ReplayResult); on stderr when stdout
+    carries a machine-readable output (``--summary-json -``)."""
     from rich.console import Console
     from rich.table import Table
 
     s: ReplaySummary = result.summary
-    c = Console()
+    c = Console(stderr=stderr)
     w = s.steady_state_window_s or (0.0, 0.0)
     t = Table(
         title=f"{result.path.name}: steady state {w[0]:.0f}–{w[1]:.0f} s, T_up {s.t_update_s:g} s",

@@ -67,15 +67,27 @@ def evaluate_filter(
     channels: Mapping[str, ChannelData],
     inputs: FilterInputs,
     reference_sigma_rad: NDArray[np.float64] | None = None,
+    *,
+    truth_grid: bool | None = None,
 ) -> FilterEvaluation:
     """Sample a filter's output at the truth times (or sensor epochs) and score it against truth.
 
     ``reference_sigma_rad`` (3,): the truth's own 1 sigma per body axis; every error measured
     against the truth holds it, so it is added (in quadrature) to the filter's attitude
     covariance wherever the error is scored (NEES, ``score_sigma_att_rad``).
+
+    ``truth_grid``: whether the recording has truth at all (block by block a block may hold
+    none: it then scores no sample, instead of moving to the sensor epochs); default: this
+    call's channels decide.
     """
     truth = channels.get(schema.TRUTH.topic)
     has_truth = truth is not None and len(truth) > 0
+    if truth_grid is not None:
+        if truth_grid and not has_truth:
+            truth = ChannelData(
+                schema.TRUTH, np.zeros(0, np.int64), np.zeros((0, len(schema.TRUTH.fields)))
+            )
+        has_truth = bool(truth_grid)
     t_eval = truth.t_ns if has_truth else inputs.meas_t_ns
     idx = sample_index(out.t_ns, t_eval)
     keep = idx >= 0
@@ -102,24 +114,24 @@ def evaluate_filter(
         )
         # NEES at sensor epochs that have truth, against the filter's covariance after the epoch
         common, i_meas, i_truth = np.intersect1d(inputs.meas_t_ns, t_eval, return_indices=True)
-        if len(common):
-            x = np.concatenate([err_att[i_truth], err_bias[i_truth]], axis=1)
-            cov = out.cov_post[i_meas]
-            if reference_sigma_rad is not None:
-                cov = cov.copy()
-                cov[:, [0, 1, 2], [0, 1, 2]] += np.asarray(reference_sigma_rad) ** 2
-            good = np.all(np.isfinite(cov.reshape(len(cov), -1)), axis=1)
-            nees6 = np.full(len(common), np.nan)
-            nees3 = np.full(len(common), np.nan)
-            if good.any():
-                nees6[good] = np.einsum(
-                    "ni,ni->n", x[good], np.linalg.solve(cov[good], x[good][..., None])[..., 0]
-                )
-                xa = x[good, :3]
-                nees3[good] = np.einsum(
-                    "ni,ni->n", xa, np.linalg.solve(cov[good][:, :3, :3], xa[..., None])[..., 0]
-                )
-            nees_t = common
+        # also when no epoch is common (a block without one keeps the same columns)
+        x = np.concatenate([err_att[i_truth], err_bias[i_truth]], axis=1)
+        cov = out.cov_post[i_meas]
+        if reference_sigma_rad is not None:
+            cov = cov.copy()
+            cov[:, [0, 1, 2], [0, 1, 2]] += np.asarray(reference_sigma_rad) ** 2
+        good = np.all(np.isfinite(cov.reshape(len(cov), 36)), axis=1)
+        nees6 = np.full(len(common), np.nan)
+        nees3 = np.full(len(common), np.nan)
+        if good.any():
+            nees6[good] = np.einsum(
+                "ni,ni->n", x[good], np.linalg.solve(cov[good], x[good][..., None])[..., 0]
+            )
+            xa = x[good, :3]
+            nees3[good] = np.einsum(
+                "ni,ni->n", xa, np.linalg.solve(cov[good][:, :3, :3], xa[..., None])[..., 0]
+            )
+        nees_t = common
     score = None
     if has_truth and reference_sigma_rad is not None:
         score = np.sqrt(out.sigma_att_rad[idx] ** 2 + np.asarray(reference_sigma_rad) ** 2)

@@ -61,30 +61,68 @@ class Verdict:
         return {"ok": self.ok, "why": self.why}
 
 
+@dataclass(slots=True)
+class FilterTally:
+    """What the exit-4 test needs of one filter's run, accumulated block by block.
+
+    early_nis, early_dof: NIS and dof of its first :data:`EARLY_CORRECTIONS` corrections;
+    measured, gated: axis-measurements seen and rejected; resets: attitude resets.
+    """
+
+    early_nis: list[float]
+    early_dof: list[int]
+    measured: int = 0
+    gated: int = 0
+    resets: int = 0
+
+    @classmethod
+    def new(cls) -> FilterTally:
+        return cls([], [])
+
+    def add(self, o: FilterOutput) -> None:
+        """Count one block of ``o`` (its per-sample rows)."""
+        room = EARLY_CORRECTIONS - len(self.early_nis)
+        if room > 0:
+            used = np.flatnonzero(o.meas_used & np.isfinite(o.nis))[:room]
+            self.early_nis += o.nis[used].tolist()
+            self.early_dof += o.nis_dof[used].tolist()
+        self.measured += int(np.count_nonzero(np.isfinite(o.innovation_rad)))
+        self.gated += int(np.count_nonzero(o.rejected))
+        if o.reset is not None:
+            self.resets += int(np.count_nonzero(o.reset))
+
+
 def gross_check(outputs: Mapping[str, FilterOutput], inputs: FilterInputs) -> Verdict:
-    """The exit-4 test (module docstring), over every filter; ``why`` names filter and numbers."""
-    problems = []
+    """The exit-4 test (module docstring) on whole runs; see :func:`gross_check_tallies`."""
+    tallies = {}
     for name, o in outputs.items():
-        used = o.meas_used & np.isfinite(o.nis)
-        early = np.flatnonzero(used)[:EARLY_CORRECTIONS]
-        if early.size >= 10:
-            dof = float(np.mean(o.nis_dof[early]))
-            mean = float(np.mean(o.nis[early]))
+        t = FilterTally.new()
+        t.add(o)
+        tallies[name] = t
+    return gross_check_tallies(tallies, inputs)
+
+
+def gross_check_tallies(tallies: Mapping[str, FilterTally], inputs: FilterInputs) -> Verdict:
+    """The exit-4 test over every filter's tally; ``why`` names filter and numbers and, when
+    it fails, the likely cause found from ``inputs`` (any stretch of the run that moves)."""
+    problems = []
+    for name, t in tallies.items():
+        if len(t.early_nis) >= 10:
+            dof = float(np.mean(t.early_dof))
+            mean = float(np.mean(t.early_nis))
             if dof > 0 and mean > EARLY_NIS_FACTOR * dof:
                 problems.append(
-                    f"{name}: mean NIS over its first {early.size} corrections is {mean:,.0f} "
-                    f"against {dof:.3g} dof"
+                    f"{name}: mean NIS over its first {len(t.early_nis)} corrections is "
+                    f"{mean:,.0f} against {dof:.3g} dof"
                 )
-        measured = int(np.count_nonzero(np.isfinite(o.innovation_rad)))
-        gated = int(np.count_nonzero(o.rejected))
-        if measured >= 20 and gated > GATED_LIMIT * measured:
+        if t.measured >= 20 and t.gated > GATED_LIMIT * t.measured:
             problems.append(
-                f"{name}: the gate rejected {gated:,} of {measured:,} axis-measurements"
+                f"{name}: the gate rejected {t.gated:,} of {t.measured:,} axis-measurements"
             )
-        if o.reset is not None and np.count_nonzero(o.reset) > 3:
+        if t.resets > 3:
             problems.append(
-                f"{name}: lost the data {int(np.count_nonzero(o.reset))} times (attitude reset "
-                "after every axis was gated)"
+                f"{name}: lost the data {t.resets} times (attitude reset after every axis was "
+                "gated)"
             )
     if not problems:
         return Verdict(True, "")
@@ -216,16 +254,36 @@ def rms_ratio_bound(t_s: NDArray[np.float64], z: NDArray[np.float64]) -> tuple[f
     return min(upper, RMS_RATIO_LIMIT), n_eff
 
 
+@dataclass(frozen=True, slots=True)
+class NisStats:
+    """The NIS of a filter's corrections in a window: mean, mean dof, count, total dof."""
+
+    mean: float
+    dof_mean: float
+    count: int
+    total_dof: float
+
+    @classmethod
+    def of(cls, nis: NDArray[np.float64], nis_dof: NDArray[np.int64]) -> NisStats:
+        ok = np.isfinite(nis) & (np.asarray(nis_dof) > 0)
+        n = int(np.count_nonzero(ok))
+        if n == 0:
+            return cls(math.nan, math.nan, 0, 0.0)
+        d = np.asarray(nis_dof, dtype=np.float64)[ok]
+        return cls(float(np.mean(nis[ok])), float(np.mean(d)), n, float(np.sum(d)))
+
+
 def overconfidence(
     t_s: NDArray[np.float64],
     err_att_rad: NDArray[np.float64] | None,
     sigma_att_rad: NDArray[np.float64],
-    nis: NDArray[np.float64],
-    nis_dof: NDArray[np.int64],
+    nis: NDArray[np.float64] | NisStats,
+    nis_dof: NDArray[np.int64] | None = None,
 ) -> dict[str, dict[str, float | str]]:
     """What breaks its bound (module docstring): ``{axis: {rms_over_sigma, bound, rule}}`` and
     ``{"nis": {mean, bound, dof, rule}}``; empty when the filter is consistent. The samples
-    are the statistics window's."""
+    are the statistics window's; ``nis`` its corrections' NIS (with ``nis_dof``) or their
+    :class:`NisStats`."""
     out: dict[str, dict[str, float | str]] = {}
     if err_att_rad is not None and len(t_s) >= 10:
         for i, ax in enumerate(AXES):
@@ -243,26 +301,26 @@ def overconfidence(
                     else f"chi-square 97.5 % bound for {n_eff:.0f} independent samples"
                 )
                 out[ax] = {"rms_over_sigma": r, "bound": bound, "rule": rule}
-    ok = np.isfinite(nis) & (nis_dof > 0)
-    if np.count_nonzero(ok) >= 10:
-        total_dof = float(np.sum(nis_dof[ok]))
-        mean = float(np.mean(nis[ok]))
-        mean_dof = total_dof / np.count_nonzero(ok)
+    ns = nis if isinstance(nis, NisStats) else NisStats.of(np.asarray(nis), np.asarray(nis_dof))
+    if ns.count >= 10:
         # sum of NIS ~ chi-square(sum of dof): the bound on the mean per correction
-        bound = float(stats.chi2.ppf(QUANTILE, total_dof)) / np.count_nonzero(ok)
-        bound = max(bound, MIN_NIS_EXCESS * mean_dof)
-        if mean > bound:
+        bound = float(stats.chi2.ppf(QUANTILE, ns.total_dof)) / ns.count
+        bound = max(bound, MIN_NIS_EXCESS * ns.dof_mean)
+        if ns.mean > bound:
             out["nis"] = {
-                "mean": mean,
+                "mean": ns.mean,
                 "bound": bound,
-                "dof": mean_dof,
-                "rule": f"chi-square 97.5 % bound for {total_dof:.0f} axis-corrections",
+                "dof": ns.dof_mean,
+                "rule": f"chi-square 97.5 % bound for {ns.total_dof:.0f} axis-corrections",
             }
     return out
 
 
 __all__ = [
+    "FilterTally",
+    "NisStats",
     "Verdict",
+    "gross_check_tallies",
     "diagnose",
     "gross_check",
     "overconfidence",

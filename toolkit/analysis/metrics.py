@@ -28,6 +28,7 @@ from toolkit.analysis.consistency import (
     transient_time,
     within_fraction,
 )
+from toolkit.analysis.health import NisStats
 from toolkit.analysis.summary import Axes3, FilterStats
 
 F64 = NDArray[np.float64]
@@ -56,7 +57,8 @@ def filter_summary(
     nees_dof: int | None = None,
     nis: ArrayLike | None = None,
     nis_dof: ArrayLike | None = None,
-    rejected: ArrayLike | None = None,
+    rejected: ArrayLike | int | None = None,
+    nis_stats: NisStats | None = None,
 ) -> FilterStats:
     """One filter's statistics from samples already restricted to the window.
 
@@ -65,8 +67,9 @@ def filter_summary(
     ``nees`` (k,) NEES samples computed by the caller (dimension ``nees_dof``);
     when None and errors exist, the attitude NEES with diag(sigma^2) is used
     (``nees_dof`` 3). ``nis`` (m,), ``nis_dof`` (m,) per attitude sample (NaN
-    where no correction); ``rejected`` (M, 3) the gate's rejections (counted
-    over whatever the caller passes, normally the whole run).
+    where no correction), or their aggregate ``nis_stats``; ``rejected`` (M, 3) the gate's
+    rejections (counted over whatever the caller passes, normally the whole run) or their
+    count.
 
     Per axis (NaN without truth): ``rms_error_deg``, ``sigma_deg`` (RMS of the reported
     sigma), ``within_1sigma``, ``within_3sigma`` (fractions); ``nees_mean`` against
@@ -92,14 +95,18 @@ def filter_summary(
         v = v[np.isfinite(v)]
         if v.size:
             nees_mean = float(v.mean())
-    if nis is not None:
+    if nis_stats is not None:
+        nis_mean, nis_dof_mean = nis_stats.mean, nis_stats.dof_mean
+    elif nis is not None:
         v = np.asarray(nis, dtype=np.float64)
         ok = np.isfinite(v)
         if ok.any():
             nis_mean = float(v[ok].mean())
             if nis_dof is not None:
                 nis_dof_mean = float(np.asarray(nis_dof, dtype=np.float64)[ok].mean())
-    if rejected is not None:
+    if isinstance(rejected, (int, np.integer)):
+        rejected_n = int(rejected)
+    elif rejected is not None:
         rejected_n = int(np.count_nonzero(np.asarray(rejected, dtype=bool)))
     return FilterStats(
         rms_error_deg=rms_err,

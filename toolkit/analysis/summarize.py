@@ -8,7 +8,6 @@ read.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -20,27 +19,31 @@ from toolkit.analysis.evaluation import FilterEvaluation
 from toolkit.analysis.summary import Axes3, FilterSummary, InputSummary, ReplaySummary
 from toolkit.config import FilterConfig
 from toolkit.estimators.filters import label
-from toolkit.estimators.types import FilterInputs, FilterOutput
-from toolkit.telemetry import schema
+from toolkit.estimators.types import FilterInputs
 
 
 def summarize(
     path: Path,
     data: Any,
-    inputs: FilterInputs,
     cfg: FilterConfig,
-    outputs: Mapping[str, FilterOutput],
-    evals: Mapping[str, FilterEvaluation],
+    run: Any,
     notes: list[str],
     reference_sigma_rad: Any = None,
 ) -> ReplaySummary:
-    """The typed summary: statistics over the samples found from the data (analysis.windows)."""
-    ch = data.channels
-    has_truth = schema.TRUTH.topic in ch and len(ch[schema.TRUTH.topic]) > 0
+    """The typed summary of a block-by-block replay (:class:`toolkit.pipeline.BlockReplay`):
+    statistics over the samples found from the data (analysis.windows).
+
+    ``data`` is the recording's header side (metadata, epoch, the reader's report once the
+    blocks are read). The statistics use the run's evaluation sample (every row of a
+    recording that fits :data:`toolkit.pipeline.MAX_SAMPLES`, every k-th of a longer one)
+    and its per-measurement tables (NIS over the window, whatever their length).
+    """
+    has_truth = bool(run.has_truth)
+    evals: dict[str, FilterEvaluation] = run.sample_evaluations()
     first = next(iter(evals.values()))
     t_eval_s = first.t_ns * 1e-9
-    t0_s = float(inputs.gyro_t_ns[0]) * 1e-9 if len(inputs.gyro_t_ns) else 0.0
-    eclipse = windows.eclipse_mask(ch, first.t_ns)
+    t0_s = (run.gyro_t0 or 0) * 1e-9
+    eclipse = run.sample_eclipse()
     sel = windows.select(evals, t_eval_s, eclipse, has_truth)
     # NEES over [attitude, bias] needs a measured bias truth; imported bench data often fills it
     user_md = data.metadata.get("toolkit.user", {}) if isinstance(data.metadata, dict) else {}
@@ -51,24 +54,28 @@ def summarize(
             "NEES uses the attitude states only (3 dof): the recording's gyro-bias truth is filled, "
             "not measured (metadata import.truth_real_fields)"
         )
+    if run.stride > 1:
+        notes.append(
+            f"statistics and views use every {run.stride}th evaluation sample of this long "
+            "record (the Parquet table holds every sample)"
+        )
     w0, w1 = sel.window_s
-    meas_in_win = (inputs.meas_t_ns * 1e-9 >= w0) & (inputs.meas_t_ns * 1e-9 <= w1)
     filters: dict[str, FilterSummary] = {}
     for n, e in evals.items():
-        o = outputs[n]
+        fr = run.runs[n]
         m = sel.mask
         nees_all = e.nees if bias_truth_real else e.nees_att
         nees_mask = None
         if e.nees_t_ns is not None:
             nees_mask = (e.nees_t_ns * 1e-9 >= w0) & (e.nees_t_ns * 1e-9 <= w1)
+        nis = run.nis_stats(n, w0, w1)
         stats = metrics.filter_summary(
             err_att_rad=None if e.err_att_rad is None else e.err_att_rad[m],
             sigma_att_rad=e.scoring_sigma_rad[m],
             nees=None if nees_all is None else nees_all[nees_mask],
             nees_dof=(6 if bias_truth_real else 3) if nees_all is not None else None,
-            nis=o.nis[meas_in_win],
-            nis_dof=o.nis_dof[meas_in_win],
-            rejected=o.rejected,
+            nis_stats=nis,
+            rejected=fr.rejected,
         )
         transient = rms_bias = None
         if e.err_att_rad is not None:
@@ -88,8 +95,7 @@ def summarize(
             e.t_ns[m] * 1e-9,
             None if e.err_att_rad is None else e.err_att_rad[m],
             e.scoring_sigma_rad[m],
-            o.nis[meas_in_win],
-            o.nis_dof[meas_in_win],
+            nis,
         )
         filters[n] = FilterSummary(
             name=n,
@@ -104,20 +110,22 @@ def summarize(
             reported_sigma_deg=None
             if e.score_sigma_att_rad is None
             else Axes3.of(np.sqrt(np.mean(e.sigma_att_rad[m] ** 2, axis=0)) / DEG),
-            calibration=calibration_summary(o),
-            resets=0 if o.reset is None else int(np.count_nonzero(o.reset)),
+            calibration=calibration_summary(fr.calibration_last),
+            resets=fr.tally.resets,
         )
-    verdict = health.gross_check(outputs, inputs)
+    verdict = health.gross_check_tallies(
+        {n: r.tally for n, r in run.runs.items()}, run.first_inputs or _empty_inputs()
+    )
     epoch_ns = int(getattr(data, "epoch_ns", 0) or 0)
-    start_ns = int(inputs.gyro_t_ns[0]) if len(inputs.gyro_t_ns) else 0
+    start_ns = int(run.gyro_t0 or 0)
     dt_eval = np.median(np.diff(t_eval_s)) if len(t_eval_s) > 1 else 0.0
     return ReplaySummary(
         recording=str(path),
         toolkit_version=__version__,
-        duration_s=float((inputs.gyro_t_ns[-1] - inputs.gyro_t_ns[0]) / NS_PER_S)
-        if len(inputs.gyro_t_ns)
+        duration_s=float((run.gyro_t1 - run.gyro_t0) / NS_PER_S)
+        if run.gyro_t0 is not None
         else 0.0,
-        truth=bool(has_truth),
+        truth=has_truth,
         steady_state_window_s=sel.window_s,
         steady_state_window_rule=sel.rule,
         statistics_samples=int(sel.mask.sum()),
@@ -132,6 +140,18 @@ def summarize(
         epoch_utc=utc_text(epoch_ns),
         start_utc=utc_text(epoch_ns + start_ns),
         start_s=start_ns * 1e-9,
+        statistics_stride=int(run.stride),
+    )
+
+
+def _empty_inputs() -> FilterInputs:
+    return FilterInputs(
+        gyro_t_ns=np.zeros(0, np.int64),
+        gyro_dtheta_B_rad=np.zeros((0, 3)),
+        meas_t_ns=np.zeros(0, np.int64),
+        meas_euler_BL_rad=np.zeros((0, 3)),
+        meas_C_LI=np.zeros((0, 3, 3)),
+        init_C_LI=np.eye(3),
     )
 
 
@@ -143,45 +163,29 @@ def utc_text(t_ns: int) -> str:
     return t.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
-def calibration_summary(o: FilterOutput) -> dict[str, dict[str, float]] | None:
-    """The calibration at the end of the run, scale factors in ppm and misalignments in mrad."""
-    if o.calibration is None or len(o.calibration) == 0:
+def calibration_summary(last: Any) -> dict[str, dict[str, float]] | None:
+    """The calibration at the end of the run (``last``: (estimate (9,), sigma (9,)) or None),
+    scale factors in ppm and misalignments in mrad."""
+    if last is None:
         return None
     from toolkit.estimators.ekf_cal import CALIBRATION_NAMES
 
+    est, sig = last
     out = {}
     for j, name in enumerate(CALIBRATION_NAMES):
-        unit, key = (
-            (PPM, name + "_ppm")
-            if name.startswith("scale")
-            else (MILLIRAD, name.removesuffix("_rad") + "_mrad")
-        )
-        out[key] = {
-            "estimate": float(o.calibration[-1, j] / unit),
-            "sigma": float(o.calibration_sigma[-1, j] / unit),
-        }
+        if name.startswith("scale"):
+            unit, key = PPM, name + "_ppm"
+        else:
+            unit, key = MILLIRAD, name.removesuffix("_rad") + "_mrad"
+        out[key] = {"estimate": float(est[j] / unit), "sigma": float(sig[j] / unit)}
     return out
 
 
 def input_summary(data: Any, notes: list[str]) -> InputSummary:
-    """What the reader found, and the notes the replay added."""
-    report = data.report
-    lost = int(sum(sum(v.values()) for v in report.dropped_per_topic.values()))
-    return InputSummary(
-        messages=int(data.total_messages),
-        messages_per_topic=dict(report.messages_per_topic),
-        lost_messages=lost,
-        lost_messages_exact=bool(report.counts_exact),
-        lost_bytes=int(report.lost_bytes),
-        lost_time_span_s=[t * 1e-9 for t in report.lost_time_span_ns]
-        if report.lost_time_span_ns
-        else None,
-        dropped_per_topic={k: dict(v) for k, v in report.dropped_per_topic.items()},
-        damaged=bool(report.damaged),
-        damage=list(report.damage),
-        issues=list(report.issues) + notes,
-        unknown_topics=dict(report.unknown_topics),
-    )
+    """What the reader found (its own ``input`` block), and the notes the replay added."""
+    d = data.report.input_summary(data.total_messages)
+    d["issues"] = list(d.get("issues", [])) + list(notes)
+    return InputSummary(d)
 
 
 __all__ = ["input_summary", "summarize"]

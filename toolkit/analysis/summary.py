@@ -129,39 +129,49 @@ class FilterSummary:
         return d
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@dataclass(frozen=True, slots=True)
 class InputSummary:
-    """What the reader found in the recording: counts, losses, damage, content issues."""
+    """What the reader found in the recording: the ``input`` block of the summary.
 
-    messages: int
-    messages_per_topic: dict[str, int]
-    lost_messages: int
-    lost_messages_exact: bool
-    lost_bytes: int
-    lost_time_span_s: list[float] | None
-    dropped_per_topic: dict[str, dict[str, int]]
-    damaged: bool
-    damage: list[str]
-    issues: list[str]
-    unknown_topics: dict[str, int]
-    extra: dict[str, Any] = field(default_factory=dict)
+    ``fields`` is the reader's own document (:meth:`toolkit.telemetry.reader.ReadReport.
+    input_summary`: counts, losses exact or as a lower bound, kept fixes, damage), with the
+    replay's notes appended to ``issues``; the properties are what the report prints.
+    """
+
+    fields: dict[str, Any]
+
+    @property
+    def messages(self) -> int:
+        return int(self.fields.get("messages", 0))
+
+    @property
+    def lost_messages_exact(self) -> bool:
+        return bool(self.fields.get("lost_messages_exact", True))
+
+    @property
+    def lost_messages(self) -> int:
+        """Messages lost: exact when ``lost_messages_exact``, else a lower bound."""
+        v = self.fields.get("lost_messages")
+        return int(self.fields.get("lost_messages_min", 0) if v is None else v)
+
+    @property
+    def lost_bytes(self) -> int:
+        return int(self.fields.get("lost_bytes", 0))
+
+    @property
+    def damaged(self) -> bool:
+        return bool(self.fields.get("damaged", False))
+
+    @property
+    def damage(self) -> list[str]:
+        return list(self.fields.get("damage", []))
+
+    @property
+    def issues(self) -> list[str]:
+        return list(self.fields.get("issues", []))
 
     def to_dict(self) -> dict[str, Any]:
-        d = {
-            "messages": self.messages,
-            "messages_per_topic": dict(self.messages_per_topic),
-            "lost_messages": self.lost_messages,
-            "lost_messages_exact": self.lost_messages_exact,
-            "lost_bytes": self.lost_bytes,
-            "lost_time_span_s": self.lost_time_span_s,
-            "dropped_per_topic": {k: dict(v) for k, v in self.dropped_per_topic.items()},
-            "damaged": self.damaged,
-            "damage": list(self.damage),
-            "issues": list(self.issues),
-            "unknown_topics": dict(self.unknown_topics),
-        }
-        d.update(self.extra)
-        return d
+        return dict(self.fields)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -188,6 +198,8 @@ class ReplaySummary:
     #: the truth's own 1 sigma per axis when the recording states it: the scores (RMS/sigma,
     #: within 1 sigma, NEES) use each filter's sigma combined with it
     reference_sigma_deg: Axes3 | None = None
+    #: the statistics use every k-th evaluation sample (1 unless the record is very long)
+    statistics_stride: int = 1
 
     def to_dict(self) -> dict[str, Any]:
         w = self.steady_state_window_s
@@ -202,6 +214,7 @@ class ReplaySummary:
             "steady_state_window_s": [float(w[0]), float(w[1])] if w else None,
             "steady_state_window_rule": self.steady_state_window_rule,
             "statistics_samples": self.statistics_samples,
+            "statistics_stride": self.statistics_stride,
             "t_update_s": self.t_update_s,
             "eclipse_time_s": self.eclipse_time_s,
             "consistency": dict(self.consistency),

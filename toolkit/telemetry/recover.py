@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import zstandard
-from numba import njit
 from numpy.typing import NDArray
 
+from toolkit._jit import njit
 from toolkit.errors import InputError
 from toolkit.telemetry import foxglove as F
 from toolkit.telemetry import metadata as M

@@ -38,10 +38,10 @@ from typing import Any, BinaryIO
 
 import numpy as np
 import zstandard
-from numba import njit
 from numpy.typing import NDArray
 
 from toolkit import __version__
+from toolkit._jit import njit
 from toolkit.atomic import atomic_path, check_output
 from toolkit.config import FilterConfig
 from toolkit.errors import InputError
