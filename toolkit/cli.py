@@ -47,18 +47,98 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _window(text: str | None) -> tuple[float, float] | None:
+    from toolkit.errors import ConfigError
+
+    if text is None:
+        return None
+    try:
+        t0, t1 = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise ConfigError(f"--window {text}: give T0:T1 in seconds, e.g. 3600:7200") from None
+    if not (t1 > t0 >= 0):
+        raise ConfigError(f"--window {text}: need 0 <= T0 < T1 (s)")
+    return t0, t1
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
+    from toolkit.errors import ConfigError
+    from toolkit.fleet import expand
     from toolkit.replay import ReplayOptions, print_summary, replay_recording
 
+    paths = expand(args.recording)
+    single = len(paths) == 1 and len(args.recording) == 1 and not Path(args.recording[0]).is_dir()
+    filters = tuple(f.strip() for f in args.filters.split(",") if f.strip())
     opts = ReplayOptions(
-        filters=tuple(f.strip() for f in args.filters.split(",") if f.strip()),
+        filters=filters,
         t_update_s=args.t_update,
-        rrd_path=Path(args.output) if args.output else Path(args.recording).with_suffix(".rrd"),
-        parquet_path=Path(args.parquet) if args.parquet else None,
-        summary_json_path=Path(args.summary_json) if args.summary_json else None,
         progress=not args.quiet,
+        keep_arrays=False,  # memory bounded whatever the recording's length
+        rrd_budget_mb=args.rrd_budget_mb,
+        rrd_window_s=_window(args.window),
     )
-    result = replay_recording(Path(args.recording), opts)
+    if not single:
+        from toolkit.fleet import fleet_exit_code, fleet_table, print_fleet, run_fleet
+
+        for flag, v in (
+            ("-o", args.output),
+            ("--parquet", args.parquet),
+            ("--summary-json", args.summary_json),
+        ):
+            if v:
+                raise ConfigError(
+                    f"{flag}: one file cannot hold {len(paths)} recordings; use --out-dir for "
+                    "the .rrd files and --summary-parquet for the table"
+                )
+        if args.summary_parquet:
+            from toolkit.atomic import check_output
+
+            check_output(args.summary_parquet, flag="--summary-parquet")
+        outcomes = run_fleet(
+            paths,
+            opts,
+            rrd_dir=Path(args.out_dir) if args.out_dir else None,
+            write_rrd=not args.no_rrd,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=not args.quiet,
+        )
+        if args.summary_parquet:
+            from toolkit import atomic
+
+            with atomic.atomic_path(Path(args.summary_parquet), flag="--summary-parquet") as tmp:
+                fleet_table(outcomes).write_parquet(tmp)
+        print_fleet(outcomes)
+        return fleet_exit_code(outcomes)
+    rec = paths[0]
+    opts = ReplayOptions(
+        **{
+            **{f: getattr(opts, f) for f in opts.__dataclass_fields__},
+            "rrd_path": None
+            if args.no_rrd
+            else Path(args.output)
+            if args.output
+            else (
+                Path(args.out_dir) / rec.with_suffix(".rrd").name
+                if args.out_dir
+                else rec.with_suffix(".rrd")
+            ),
+            "parquet_path": Path(args.parquet) if args.parquet else None,
+            "summary_json_path": Path(args.summary_json) if args.summary_json else None,
+        }
+    )
+    if args.summary_parquet:
+        from toolkit.atomic import check_output
+
+        check_output(args.summary_parquet, flag="--summary-parquet")
+    result = replay_recording(rec, opts)
+    if args.summary_parquet:
+        from toolkit import atomic
+        from toolkit.fleet import Outcome, fleet_table, summary_rows
+
+        rows = summary_rows(str(rec), result.summary, result.exit_code)
+        with atomic.atomic_path(Path(args.summary_parquet), flag="--summary-parquet") as tmp:
+            fleet_table([Outcome(str(rec), result.exit_code, "", rows)]).write_parquet(tmp)
     print_summary(result, stderr=args.summary_json == "-")
     return result.exit_code
 
@@ -158,9 +238,37 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=_cmd_simulate)
 
-    sp = sub.add_parser("replay", help="replay a recording through the SSKF and the EKF into Rerun")
-    sp.add_argument("recording", help="input .mcap")
+    sp = sub.add_parser(
+        "replay", help="replay recordings through the SSKF, the EKF (and ekf-cal) into Rerun"
+    )
+    sp.add_argument(
+        "recording",
+        nargs="+",
+        help="input .mcap, or many: files, directories (their *.mcap) and glob patterns",
+    )
     sp.add_argument("-o", "--output", default=None, help="output .rrd (default: beside the input)")
+    sp.add_argument("--out-dir", default=None, help="where the .rrd files go (many recordings)")
+    sp.add_argument("--no-rrd", action="store_true", help="write no .rrd")
+    sp.add_argument(
+        "--summary-parquet",
+        default=None,
+        help="one table, a row per recording x filter x axis (Parquet)",
+    )
+    sp.add_argument(
+        "--rrd-budget-mb",
+        type=float,
+        default=None,
+        help="size budget of each .rrd (MB; default 150): the time buckets are chosen to meet it",
+    )
+    sp.add_argument(
+        "--window",
+        default=None,
+        help="T0:T1 (s): a full-resolution .rrd of that interval only, to drill down",
+    )
+    sp.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: cores)"
+    )
+    sp.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")
     sp.add_argument(
         "--filters",
         default="sskf,ekf",
