@@ -236,7 +236,13 @@ def test_block_size_changes_nothing(short_recording: Path, tmp_path: Path) -> No
         pq = tmp_path / f"t{b:g}.parquet"
         r = replay_recording(
             short_recording,
-            ReplayOptions(summary_json_path=js, parquet_path=pq, block_s=b, keep_arrays=False),
+            ReplayOptions(
+                summary_json_path=js,
+                parquet_path=pq,
+                block_s=b,
+                keep_arrays=False,
+                filters=("sskf", "ekf", "ekf-cal"),
+            ),
         )
         d = json.loads(js.read_text())
         res[b] = (d, pl.read_parquet(pq), r)
@@ -258,6 +264,9 @@ def test_block_size_changes_nothing(short_recording: Path, tmp_path: Path) -> No
         same(d["filters"], base_json["filters"])
         assert d["steady_state_window_s"] == base_json["steady_state_window_s"]
         assert table.equals(base_table), b
+    # the calibration columns are held across block edges, not NaN at each block's start
+    cal = base_table.filter(pl.col("filter") == "ekf-cal")["cal_scale_factor_x"].to_numpy()
+    assert np.isnan(cal).sum() < 5 and "cal_scale_factor_x" in res[37.0][1].columns
 
 
 def test_kept_arrays_equal_a_whole_run(short_recording: Path) -> None:

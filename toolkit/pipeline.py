@@ -259,6 +259,7 @@ class BlockReplay:
             out, run.state = run_filter(self.specs[name], inputs, self.cfg, run.state)
             run.tally.add(out)
             run.rejected += int(np.count_nonzero(out.rejected))
+            cal_before = run.calibration_last
             if out.calibration is not None and len(out.calibration):
                 run.calibration_last = (
                     out.calibration[-1].copy(),
@@ -274,7 +275,7 @@ class BlockReplay:
                 run.last_row = _last_row(out)
             if eclipse_block is None:
                 eclipse_block = windows.eclipse_mask(ready, e.t_ns)
-            df = filter_table(name, e, out, inputs, self.epoch_ns)
+            df = filter_table(name, e, out, inputs, self.epoch_ns, cal_before)
             df = df.with_columns(
                 pl.Series("in_eclipse", eclipse_block),
                 *(

@@ -31,7 +31,12 @@ from toolkit.estimators.types import FilterInputs, FilterOutput
 
 
 def filter_table(
-    name: str, e: FilterEvaluation, o: FilterOutput, inputs: FilterInputs, epoch_ns: int = 0
+    name: str,
+    e: FilterEvaluation,
+    o: FilterOutput,
+    inputs: FilterInputs,
+    epoch_ns: int = 0,
+    calibration_before: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> pl.DataFrame:
     """Long-format table of one filter on the evaluation grid (module docstring)."""
     cols: dict[str, Any] = {
@@ -50,14 +55,23 @@ def filter_table(
             cols[f"err_bias_{'xyz'[i]}_rad_s"] = e.err_bias_rad_s[:, i]
     for c, k in zip("xyzw", range(4), strict=True):
         cols[f"q_BI_{c}"] = e.q_BI[:, k]
-    if o.calibration is not None and len(o.calibration):
-        # the calibration after each sensor epoch, held on the evaluation grid
+    if o.calibration is not None:
+        # the calibration after each sensor epoch, held on the evaluation grid; before this
+        # call's first epoch, the one held from before (block by block), else NaN
         from toolkit.estimators.ekf_cal import CALIBRATION_NAMES
 
-        j = np.clip(np.searchsorted(inputs.meas_t_ns, e.t_ns, side="right") - 1, 0, None)
+        n_cal = len(CALIBRATION_NAMES)
+        before = (
+            (np.full(n_cal, np.nan), np.full(n_cal, np.nan))
+            if calibration_before is None
+            else calibration_before
+        )
+        est = np.vstack([before[0], o.calibration])
+        sig = np.vstack([before[1], o.calibration_sigma])
+        j = np.searchsorted(inputs.meas_t_ns, e.t_ns, side="right")  # 0: before the first
         for k, cname in enumerate(CALIBRATION_NAMES):
-            cols[f"cal_{cname}"] = o.calibration[j, k]
-            cols[f"cal_sigma_{cname}"] = o.calibration_sigma[j, k]
+            cols[f"cal_{cname}"] = est[j, k]
+            cols[f"cal_sigma_{cname}"] = sig[j, k]
     if e.err_angle_rad is not None:
         cols["err_angle_rad"] = e.err_angle_rad
     df = pl.DataFrame(cols)
