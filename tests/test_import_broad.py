@@ -107,16 +107,26 @@ def test_slice_replay_bias_converges_to_the_rest_bias_during_the_rest_phase(slic
 @needs_full
 @pytest.mark.slow
 def test_full_trial_replay_bias_and_attitude(tmp_path):
-    """The whole trial: both filters end (at rest, t > 160 s) within 0.1 deg/s of the rest
-    bias per axis, and follow the optical reference to better than 1 deg RMS per axis."""
-    res, _ = import_file(FULL, mapping="broad", seed=0)
-    r = _replay(res, tmp_path)
+    """Issue 10 on the whole trial: every filter's bias estimate over the last 10 s (at rest)
+    is within 0.02 deg/s of the published rest bias per axis (measured: at most 0.016), and
+    each follows the optical reference to better than 0.5 deg RMS per axis (measured: at
+    most 0.23)."""
+    from toolkit.replay import ReplayOptions, replay_recording
+    from toolkit.telemetry.importer import run_import
+
+    out = tmp_path / "b.mcap"
+    assert run_import(FULL, out, mapping="broad", seed=0) == 0
+    r = replay_recording(out, ReplayOptions(filters=("sskf", "ekf", "ekf-cal")))
+    assert set(r.outputs) == {"sskf", "ekf", "ekf-cal"}
     for name, o in r.outputs.items():
         t = o.t_ns * 1e-9
-        b = o.bias_B_rad_s[t > 160.0] / DEG
-        assert np.all(np.abs(b - REST_BIAS_DEG_S) < 0.1), name
+        b = o.bias_B_rad_s[t > t[-1] - 10.0] / DEG
+        assert np.all(np.abs(b - REST_BIAS_DEG_S) < 0.02), (
+            name,
+            np.abs(b - REST_BIAS_DEG_S).max(0),
+        )
         rms = r.summary.filters[name].stats.rms_error_deg
-        assert max(rms.values()) < 1.0, (name, rms)
+        assert max(rms.roll, rms.pitch, rms.yaw) < 0.5, (name, rms)
 
 
 def _least_squares_input_axes(df_path: Path, lag_s: float) -> np.ndarray:
