@@ -182,7 +182,7 @@ ACTUATORS = ChannelSpec(
     fields=_xyz("torque", "N m", "B", "commanded control torque g_con (held until the next tick)")
     + _xyz("wheel_momentum", "N m s", "B", "reaction-wheel momentum h_wheels"),
     rate="rates.control_hz",
-    doc="PID control torque (eq. 37) and wheel momentum.",
+    doc="PID control torque (eq. 38) and wheel momentum.",
 )
 
 STAR_TRACKER = ChannelSpec(
