@@ -1,6 +1,6 @@
 """Filter kernels: ns per gyro step, compiled (numba) against a straightforward numpy loop, same run.
 
-    python benchmarks/bench_filters.py [--steps 864000] [--numpy-steps 20000]
+    python benchmarks/bench_filters.py [--steps 864000] [--numpy-steps 20000] [--peer DIR]
 
 Prints a table: compiled ns/step (whole array), numpy-loop ns/step (same maths,
 per-step numpy 3x3 / 6x6 operations), the speed-up, the DESIGN.md target, and the
@@ -8,11 +8,20 @@ cost of one closed-loop call (5 gyro samples + 1 measurement, i.e. 0.5 s at 2 Hz
 Timings are the best CPU (process) time of several repeats, since the 2-core machine is
 shared; the compiled figure is the whole ``run_sskf``/``run_ekf`` call (output
 allocation included); the ratios are measured in the same process.
+
+``--peer DIR`` also times another checkout of the toolkit (for example the code before the
+filter engine: ``git worktree add /tmp/old cd5534e``) on the same seeded inputs, in a child
+process importing ``toolkit`` from DIR, interleaved with this checkout's runs, and prints
+the ratio of the two: the old code is the peer, not a target number.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -159,13 +168,73 @@ def best(fn, repeats: int) -> float:
     return out
 
 
+def peer_times(peer: str, steps: int, repeats: int) -> dict[str, float]:
+    """ns/step and closed-loop us/call of the toolkit checked out at ``peer`` (child process)."""
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(peer), BENCH_FILTERS_CHILD="1")
+    out = subprocess.run(
+        [sys.executable, __file__, "--steps", str(steps), "--repeats", str(repeats)],
+        env=env, capture_output=True, text=True, check=True, cwd=os.path.abspath(peer),
+    )  # fmt: skip
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def compiled_times(
+    big: FilterInputs, small: FilterInputs, cfg: FilterConfig, repeats: int
+) -> dict[str, float]:
+    """ns per gyro step (the whole-array call) and us per closed-loop call, per filter."""
+    out: dict[str, float] = {}
+    for name, run in (("SSKF", run_sskf), ("EKF", run_ekf)):
+        out[name] = best(lambda run=run: run(big, cfg), repeats) / len(big.gyro_t_ns) * 1e9
+        blocks = closed_loop_blocks(small)
+
+        def closed_loop(run=run, blocks=blocks) -> None:
+            st = None
+            for blk in blocks:
+                _, st = run(blk, cfg, st)
+
+        out[name + "_call_us"] = best(closed_loop, repeats) / len(blocks) * 1e6
+        try:  # the closed loop as toolkit.flight runs it: the state updated in place
+            run(blocks[0], cfg, None, consume=True)
+        except TypeError:  # a checkout without it (the peer)
+            continue
+
+        def consumed(run=run, blocks=blocks) -> None:
+            st = None
+            for blk in blocks:
+                _, st = run(blk, cfg, st, consume=True)
+
+        out[name + "_consume_us"] = best(consumed, repeats) / len(blocks) * 1e6
+    return out
+
+
+def closed_loop_blocks(small: FilterInputs) -> list[FilterInputs]:
+    """200 calls of 5 gyro samples, a measurement every second call (0.5 s at 2 Hz)."""
+    blocks = []
+    for j in range(200):
+        g = slice(5 * j, 5 * j + 5)
+        mm = slice(j // 2, j // 2 + 1) if j % 2 == 1 else slice(0, 0)
+        blocks.append(
+            FilterInputs(
+                gyro_t_ns=small.gyro_t_ns[g], gyro_dtheta_B_rad=small.gyro_dtheta_B_rad[g],
+                meas_t_ns=small.meas_t_ns[mm], meas_euler_BL_rad=small.meas_euler_BL_rad[mm],
+                meas_C_LI=small.meas_C_LI[mm], init_C_LI=small.init_C_LI,
+            )
+        )  # fmt: skip
+    return blocks
+
+
 def main() -> None:
+    if os.environ.get("BENCH_FILTERS_CHILD"):
+        return child()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         "--steps", type=int, default=864_000, help="gyro steps for the compiled run (one day)"
     )
     ap.add_argument("--numpy-steps", type=int, default=20_000, help="gyro steps for the numpy loop")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument(
+        "--peer", help="another toolkit checkout to time side by side (e.g. the old code)"
+    )
     args = ap.parse_args()
     rng = np.random.default_rng(1)
     cfg = config()
@@ -186,17 +255,7 @@ def main() -> None:
             * 1e9
         )
         # the closed loop: 5 gyro samples and one measurement per call, state carried along
-        blocks = []
-        for j in range(200):
-            g = slice(5 * j, 5 * j + 5)
-            mm = slice(j // 2, j // 2 + 1) if j % 2 == 1 else slice(0, 0)
-            blocks.append(
-                FilterInputs(
-                    gyro_t_ns=small.gyro_t_ns[g], gyro_dtheta_B_rad=small.gyro_dtheta_B_rad[g],
-                    meas_t_ns=small.meas_t_ns[mm], meas_euler_BL_rad=small.meas_euler_BL_rad[mm],
-                    meas_C_LI=small.meas_C_LI[mm], init_C_LI=small.init_C_LI,
-                )
-            )  # fmt: skip
+        blocks = closed_loop_blocks(small)
 
         def closed_loop(run=run, blocks=blocks) -> None:
             st = None
@@ -215,6 +274,42 @@ def main() -> None:
     print(
         f"({args.steps} compiled steps, {args.numpy_steps} numpy-loop steps, best of {args.repeats})"
     )
+    if args.peer:
+        # interleave: this checkout, the peer, this checkout again, the peer again; best of each
+        ours = [compiled_times(big, small, cfg, args.repeats)]
+        theirs = [peer_times(args.peer, args.steps, args.repeats)]
+        ours.append(compiled_times(big, small, cfg, args.repeats))
+        theirs.append(peer_times(args.peer, args.steps, args.repeats))
+        print(f"side by side with {args.peer} (best of two interleaved rounds):")
+        print(f"{'':14} {'this ns/step':>13} {'peer ns/step':>13} {'ratio':>6} "
+              f"{'this us/call':>13} {'peer us/call':>13} {'ratio':>6}")  # fmt: skip
+        for name in ("SSKF", "EKF"):
+            a = min(o[name] for o in ours)
+            b = min(o[name] for o in theirs)
+            ac = min(o[name + "_call_us"] for o in ours)
+            bc = min(o[name + "_call_us"] for o in theirs)
+            print(
+                f"{name:14} {a:13.1f} {b:13.1f} {a / b:6.2f} {ac:13.1f} {bc:13.1f} {ac / bc:6.2f}"
+            )
+            if name + "_consume_us" in ours[0]:
+                cc = min(o[name + "_consume_us"] for o in ours)
+                print(f"{'':14} closed loop as toolkit.flight runs it (state in place): "
+                      f"{cc:.1f} us/call, {cc / bc:.2f} x the peer's call")  # fmt: skip
+
+
+def child() -> None:
+    """Peer mode: time the toolkit importable here on the same seeded inputs; print JSON."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=864_000)
+    ap.add_argument("--repeats", type=int, default=5)
+    args, _ = ap.parse_known_args()
+    rng = np.random.default_rng(1)
+    cfg = config()
+    big = make_inputs(args.steps, rng)
+    small = make_inputs(20_000, rng)
+    run_sskf(small, cfg)
+    run_ekf(small, cfg)
+    print(json.dumps(compiled_times(big, small, cfg, args.repeats)))
 
 
 if __name__ == "__main__":

@@ -10,15 +10,17 @@ from synthetic import (
     DEG,
     OUTPUT_FIELDS,
     attitude_errors,
+    concat_outputs,
     make_data,
     paper_config,
     pure_python_kernels,
+    slice_inputs,
     split_run,
 )
 
 from toolkit import rotations
 from toolkit.errors import ConfigError, InputError
-from toolkit.estimators import sskf
+from toolkit.estimators import ekf, ekf_cal, sskf
 from toolkit.estimators.runner import common_params
 from toolkit.estimators.sskf import run_sskf, sskf_params_and_steady_state
 from toolkit.estimators.steady_state import dropout_variance
@@ -257,6 +259,41 @@ def test_blockwise_equals_whole_run_bitwise(cuts: str) -> None:
         np.testing.assert_array_equal(parts[f], getattr(whole, f), err_msg=f)
     for a, b in zip(s_parts.k, s_whole.k, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("run", [sskf.run_sskf, ekf.run_ekf, ekf_cal.run_ekf_cal])
+def test_consumed_state_gives_the_same_run_and_a_kept_state_is_untouched(run) -> None:
+    """consume=True (the closed loop's in-place state) changes nothing in the outputs; without
+    it the state passed in is left exactly as it was, so a caller may branch from it."""
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(13), duration_s=30.0, cfg=cfg)
+    edges = list(range(500_000_000, 30_000_000_000, 500_000_000))
+    kept, s_kept = split_run(run, d.inputs, cfg, edges)
+    st, outs = None, []
+    for lo, hi in zip([-(2**62), *edges], [*edges, 2**62], strict=True):
+        o, st = run(slice_inputs(d.inputs, lo, hi), cfg, st, consume=True)
+        outs.append(o)
+    consumed = concat_outputs(outs)
+    for f in OUTPUT_FIELDS:
+        np.testing.assert_array_equal(consumed[f], kept[f], err_msg=f)
+    before = [a.copy() for a in s_kept.k]
+    run(slice_inputs(d.inputs, 2**61, 2**62), cfg, s_kept)  # nothing after the end: still a call
+    late = slice_inputs(d.inputs, 29_000_000_000, 2**62)
+    with pytest.raises(InputError):  # samples not after the state's: refused, state untouched
+        run(late, cfg, s_kept, consume=True)
+    for a, b in zip(s_kept.k, before, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_inputs_of_the_wrong_dimensions_are_refused_with_the_field_named() -> None:
+    """The compiled entry points skip numba's type dispatch, so prepare() checks dimensions."""
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(14), duration_s=5.0, cfg=cfg)
+    run_sskf(d.inputs, cfg)  # the entry points are cached from here on
+    # FilterInputs checks the shapes against the time columns, not the time columns' own
+    bad = dataclasses.replace(d.inputs, gyro_t_ns=d.inputs.gyro_t_ns[:, None])
+    with pytest.raises(InputError, match="gyro_t_ns has 2 dimensions, not 1"):
+        run_sskf(bad, cfg)
 
 
 def test_compiled_kernel_agrees_with_py_func() -> None:

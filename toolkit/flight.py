@@ -60,7 +60,8 @@ class SskfOnboard:
             meas_C_LI=np.asarray(meas_C_LI, dtype=float).reshape(-1, 3, 3),
             init_C_LI=np.asarray(C_LI_now, dtype=float),
         )
-        out, self._state = run_sskf(inputs, self.cfg, self._state)
+        # the loop never goes back to an old state: update it in place (no copy per tick)
+        out, self._state = run_sskf(inputs, self.cfg, self._state, consume=True)
         # the filter's DCM is its state: reading it avoids a quaternion round trip per tick
         C_BI = self._state.C_BI
         C_BL = C_BI @ np.asarray(C_LI_now).T

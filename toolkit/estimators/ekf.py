@@ -497,10 +497,14 @@ def initial_ekf_state(cfg: FilterConfig) -> FilterState:
 
 
 def run_ekf(
-    inputs: FilterInputs, cfg: FilterConfig, state: FilterState | None = None
+    inputs: FilterInputs,
+    cfg: FilterConfig,
+    state: FilterState | None = None,
+    *,
+    consume: bool = False,
 ) -> tuple[FilterOutput, FilterState]:
     """Run the EKF over ``inputs`` (continuing from ``state``); returns the output and the new state."""
-    return run_filter(EKF, inputs, cfg, state)
+    return run_filter(EKF, inputs, cfg, state, consume=consume)
 
 
 __all__ = ["EKF", "EkfParams", "ekf_params", "initial_ekf_state", "run_ekf"]

@@ -338,10 +338,14 @@ def initial_ekf_cal_state(cfg: FilterConfig) -> FilterState:
 
 
 def run_ekf_cal(
-    inputs: FilterInputs, cfg: FilterConfig, state: FilterState | None = None
+    inputs: FilterInputs,
+    cfg: FilterConfig,
+    state: FilterState | None = None,
+    *,
+    consume: bool = False,
 ) -> tuple[FilterOutput, FilterState]:
     """Run the calibrating EKF over ``inputs`` (continuing from ``state``)."""
-    return run_filter(EKF_CAL, inputs, cfg, state)
+    return run_filter(EKF_CAL, inputs, cfg, state, consume=consume)
 
 
 __all__ = [

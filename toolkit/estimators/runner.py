@@ -51,7 +51,8 @@ class FilterSpec:
 
 @dataclass(frozen=True, slots=True)
 class FilterState:
-    """What a filter carries between calls (never mutated after it is returned).
+    """What a filter carries between calls (never mutated after it is returned, unless it is
+    passed to :func:`run_filter` with ``consume``).
 
     cfg: the settings it was made with; k: the kernel state (:class:`~toolkit.estimators.state.KState`);
     common, params: the parameters computed once from ``cfg``.
@@ -126,6 +127,13 @@ _MESSAGES = {
 }
 
 
+#: dimensions of the arrays prepare() hands to the compiled code (checked before any call:
+#: the cached entry points below skip numba's type dispatch, so nothing else would)
+_NDIM = (1, 2, 1, 2, 2, 3, 2)
+#: compiled entry point of engine.check_inputs, once resolved
+_CHECK: list[Callable[..., tuple[int, int]] | None] = [None]
+
+
 def prepare(inputs: FilterInputs, ints: np.ndarray) -> tuple[np.ndarray, ...]:
     """Contiguous typed arrays of the inputs, checked against each other and the state."""
     gt = np.ascontiguousarray(inputs.gyro_t_ns, dtype=np.int64)
@@ -139,7 +147,23 @@ def prepare(inputs: FilterInputs, ints: np.ndarray) -> tuple[np.ndarray, ...]:
     )
     cli = np.ascontiguousarray(inputs.meas_C_LI, dtype=np.float64)
     icli = np.ascontiguousarray(inputs.init_C_LI, dtype=np.float64)
-    code, idx = E.check_inputs(gt, dth, mt, eul, quat, cli, icli, ints)
+    ndim = (gt.ndim, dth.ndim, mt.ndim, eul.ndim, quat.ndim, cli.ndim, icli.ndim)
+    if ndim != _NDIM:
+        names = ("gyro_t_ns", "gyro_dtheta_B_rad", "meas_t_ns", "meas_euler_BL_rad", "meas_q_BI")
+        bad = [
+            f"{n} has {d} dimensions, not {w}"
+            for n, d, w in zip((*names, "meas_C_LI", "init_C_LI"), ndim, _NDIM, strict=True)
+            if d != w
+        ]
+        raise InputError("filter inputs: " + "; ".join(bad))
+    check = _CHECK[0]
+    if check is None:
+        code, idx = E.check_inputs(gt, dth, mt, eul, quat, cli, icli, ints)
+        if hasattr(E.check_inputs, "overloads"):  # compiled: as for the kernels (run_filter)
+            sig = E.check_inputs.signatures[-1]
+            _CHECK[0] = E.check_inputs.overloads[sig].entry_point
+    else:
+        code, idx = check(gt, dth, mt, eul, quat, cli, icli, ints)
     if code != E.E_OK:
         raise InputError(_MESSAGES[code].format(i=idx))
     return gt, dth, mt, eul, quat, cli, icli
@@ -150,9 +174,18 @@ _ENTRY: dict[str, Callable[..., None]] = {}
 
 
 def run_filter(
-    spec: FilterSpec, inputs: FilterInputs, cfg: FilterConfig, state: FilterState | None = None
+    spec: FilterSpec,
+    inputs: FilterInputs,
+    cfg: FilterConfig,
+    state: FilterState | None = None,
+    *,
+    consume: bool = False,
 ) -> tuple[FilterOutput, FilterState]:
     """Run ``spec`` over ``inputs`` (continuing from ``state``); returns the output and the new state.
+
+    ``state`` is left as it was, unless ``consume``: then its arrays are updated in place and
+    the returned state shares them (a closed loop that never goes back to an old state saves
+    the copy; ``state`` must not be used again).
 
     Shapes and units are those of :class:`~toolkit.estimators.types.FilterOutput`.
     Raises :class:`~toolkit.errors.InputError` for unusable inputs and
@@ -166,7 +199,7 @@ def run_filter(
             f"{spec.name}: the state was made by {state.name} with another filter config; "
             "start a new state"
         )
-    st = S.copy_state(state.k)
+    st = state.k if consume else S.copy_state(state.k)
     gt, dth, mt, eul, quat, cli, icli = prepare(inputs, st.i)
     go, mo = S.alloc_rows(len(gt), len(mt), spec.n_cal)
     args = (state.common, state.params, gt, dth, mt, eul, quat, cli, icli, st, go, mo)

@@ -295,10 +295,14 @@ def initial_sskf_state(cfg: FilterConfig) -> FilterState:
 
 
 def run_sskf(
-    inputs: FilterInputs, cfg: FilterConfig, state: FilterState | None = None
+    inputs: FilterInputs,
+    cfg: FilterConfig,
+    state: FilterState | None = None,
+    *,
+    consume: bool = False,
 ) -> tuple[FilterOutput, FilterState]:
     """Run the SSKF over ``inputs`` (continuing from ``state``); returns the output and the new state."""
-    return run_filter(SSKF, inputs, cfg, state)
+    return run_filter(SSKF, inputs, cfg, state, consume=consume)
 
 
 __all__ = ["SSKF", "SskfParams", "initial_sskf_state", "run_sskf", "sskf_params"]

@@ -194,27 +194,28 @@ class MeasRows(NamedTuple):
 
 
 def alloc_rows(n: int, m: int, n_cal: int) -> tuple[GyroRows, MeasRows]:
+    # positional: keyword construction of the named tuples costs a closed-loop tick ~1 us
     return (
         GyroRows(
-            q=np.empty((n, 4)),
-            b=np.empty((n, 3)),
-            sigma_att=np.empty((n, 3)),
-            sigma_bias=np.empty((n, 3)),
-            rate=np.empty((n, 3)),
+            np.empty((n, 4)),  # q
+            np.empty((n, 3)),  # b
+            np.empty((n, 3)),  # sigma_att
+            np.empty((n, 3)),  # sigma_bias
+            np.empty((n, 3)),  # rate
         ),
         # the kernel writes every row of these (engine.clear_meas_row, the meas_row hook);
         # only cov keeps zeros where a filter writes its blocks alone (the SSKF's 2x2)
         MeasRows(
-            used=np.empty(m, dtype=np.bool_),
-            innov=np.empty((m, 3)),
-            isig=np.empty((m, 3)),
-            nis=np.empty(m),
-            dof=np.empty(m, dtype=np.int64),
-            rejected=np.empty((m, 3), dtype=np.bool_),
-            reset=np.empty(m, dtype=np.bool_),
-            cov=np.zeros((m, 6, 6)),
-            cal=np.empty((m, n_cal)),
-            cal_sigma=np.empty((m, n_cal)),
+            np.empty(m, dtype=np.bool_),  # used
+            np.empty((m, 3)),  # innov
+            np.empty((m, 3)),  # isig
+            np.empty(m),  # nis
+            np.empty(m, dtype=np.int64),  # dof
+            np.empty((m, 3), dtype=np.bool_),  # rejected
+            np.empty(m, dtype=np.bool_),  # reset
+            np.zeros((m, 6, 6)),  # cov
+            np.empty((m, n_cal)),  # cal
+            np.empty((m, n_cal)),  # cal_sigma
         ),
     )
 
