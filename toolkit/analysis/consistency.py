@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats
+from scipy import special
 
 F64 = NDArray[np.float64]
 
@@ -42,7 +42,7 @@ def chi2_bounds(dof: int, n: int = 1, p: float = 0.95) -> tuple[float, float]:
     if not 0.0 < p < 1.0:
         raise ValueError(f"chi2_bounds: p must be in (0, 1), got {p}")
     k = dof * n
-    lo, hi = stats.chi2.ppf([(1.0 - p) / 2.0, (1.0 + p) / 2.0], k)
+    lo, hi = special.chdtri(k, [(1.0 + p) / 2.0, (1.0 - p) / 2.0])
     return float(lo) / n, float(hi) / n
 
 
@@ -204,7 +204,7 @@ def steady_state_window(
         # and the run has about T / W windows: a consistent run stays below with 99 %
         n_eff = max(1, int(w * dt / (2.0 * max(tau, dt))))
         n_win = max(1.0, (t_end - float(t[0])) / (w * dt))
-        z2_max = float(stats.chi2.isf(0.01 / n_win, n_eff)) / n_eff
+        z2_max = float(special.chdtri(n_eff, 0.01 / n_win)) / n_eff
     z2 = _moving_mean(z * z, w)
 
     t0 = float(t[0])

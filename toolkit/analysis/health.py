@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
+from scipy import special
 
 from toolkit import AXES, DEG
 from toolkit import rotations as rot
@@ -250,7 +250,7 @@ def rms_ratio_bound(t_s: NDArray[np.float64], z: NDArray[np.float64]) -> tuple[f
     span = float(t[-1] - t[0])
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
     n_eff = max(1.0, min(len(t), span / max(2.0 * tau, dt)))
-    upper = math.sqrt(stats.chi2.ppf(QUANTILE, n_eff) / n_eff)
+    upper = math.sqrt(special.chdtri(n_eff, 1.0 - QUANTILE) / n_eff)
     return min(upper, RMS_RATIO_LIMIT), n_eff
 
 
@@ -304,7 +304,7 @@ def overconfidence(
     ns = nis if isinstance(nis, NisStats) else NisStats.of(np.asarray(nis), np.asarray(nis_dof))
     if ns.count >= 10:
         # sum of NIS ~ chi-square(sum of dof): the bound on the mean per correction
-        bound = float(stats.chi2.ppf(QUANTILE, ns.total_dof)) / ns.count
+        bound = float(special.chdtri(ns.total_dof, 1.0 - QUANTILE)) / ns.count
         bound = max(bound, MIN_NIS_EXCESS * ns.dof_mean)
         if ns.mean > bound:
             out["nis"] = {
