@@ -21,13 +21,16 @@ convention, so viewers show real dates; ``toolkit.time`` records the epoch and e
 channel record repeats it), sequence numbers count per channel from 0.
 Everything is a function of the inputs only (no wall clock, fixed zstd level,
 create/log time 0 on the attachment), so the same inputs give the same bytes.
-The file is written front to back as it is assembled (:class:`_McapFile`); the
-tests check the result against the ``mcap`` reader, mcap-protobuf-support and
-``rerun mcap info``.
+The file is written front to back as it is assembled (:class:`_McapFile`):
+:class:`RecordingWriter` takes the data block by block in time order and holds at most
+a block and a chunk; :func:`write_recording` is the one-block case, and both give the
+same bytes for the same data whatever the split. The tests check the result against
+the ``mcap`` reader, mcap-protobuf-support and ``rerun mcap info``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import zlib
 from collections.abc import Mapping, Sequence
@@ -38,10 +41,10 @@ from typing import Any, BinaryIO
 
 import numpy as np
 import zstandard
-from numba import njit
 from numpy.typing import NDArray
 
 from toolkit import __version__
+from toolkit._jit import njit
 from toolkit.atomic import atomic_path, check_output
 from toolkit.config import FilterConfig
 from toolkit.errors import InputError
@@ -181,34 +184,42 @@ def _check_frames(
     return out
 
 
-def _check_epoch(
-    path: Path,
-    epoch_ns: Any,
-    chans: list[ChannelData],
-    events: Sequence[EventLike],
-    pose_t_ns: NDArray[np.int64] | None,
-) -> int:
-    """``epoch_ns`` as an int; every time t >= 0 and epoch + t below 2**63 ns."""
+def _epoch(path: Path, epoch_ns: Any) -> int:
+    """``epoch_ns`` as an int >= 0 (ns since the Unix epoch of t = 0)."""
     if isinstance(epoch_ns, bool) or not isinstance(epoch_ns, (int, np.integer)):
         raise InputError(f"{path}: epoch_ns must be an integer (ns since 1970), got {epoch_ns!r}")
     epoch_ns = int(epoch_ns)
     if epoch_ns < 0:
         raise InputError(f"{path}: epoch_ns must be >= 0 (ns since 1970), got {epoch_ns}")
+    return epoch_ns
+
+
+def _check_events(events: Sequence[EventLike]) -> list[int]:
+    ev = [int(e.t_ns) for e in events]
+    if ev and min(ev) < 0:
+        raise InputError("events: negative t_ns; times are ns since the scenario epoch")
+    return ev
+
+
+def _check_times(
+    path: Path,
+    epoch_ns: int,
+    chans: list[ChannelData],
+    events: Sequence[EventLike],
+    pose_t_ns: NDArray[np.int64] | None,
+) -> None:
+    """Every time t >= 0 and epoch + t below 2**63 ns."""
     t_max = [int(cd.t_ns.max()) for cd in chans if len(cd)]
     if pose_t_ns is not None and len(pose_t_ns):
         if int(pose_t_ns.min()) < 0:
             raise InputError(f"{path}: pose_t_ns is negative; times are ns since the epoch")
         t_max.append(int(pose_t_ns.max()))
-    ev = [int(e.t_ns) for e in events]
-    if ev and min(ev) < 0:
-        raise InputError("events: negative t_ns; times are ns since the scenario epoch")
-    t_max.extend(ev)
+    t_max.extend(_check_events(events))
     if t_max and epoch_ns + max(t_max) > M.MAX_LOG_TIME_NS:
         raise InputError(
             f"{path}: epoch_ns + t reaches {epoch_ns + max(t_max)} ns, beyond 2**63 - 1; "
             "use an epoch before 2262"
         )
-    return epoch_ns
 
 
 # --- writer --------------------------------------------------------------------------------
@@ -233,182 +244,479 @@ def write_recording(
     pose_t_ns (P,) int64 ns and pose_q_BL (P, 4) scalar-last q_BL (B rel. LVLH) add the
     ``foxglove.PoseInFrame`` channel ``/truth/pose`` and the ``foxglove.FrameTransform``
     channel ``/truth/frame`` (parent ``lvlh``, child ``body``); ``frames`` adds more
-    FrameTransform channels (:func:`estimate_frame`: a filter's estimated attitude); ``events`` (objects with ``t_ns, level, text``) the
-    ``foxglove.Log`` channel. ``chunk_size`` is the uncompressed chunk size (bytes) after
-    which a chunk is closed. A missing output directory is created; an existing output
-    that is not a regular file is refused (:mod:`toolkit.atomic`). ``epoch_ns``: ns since the Unix epoch of t = 0 (every
-    ``t_ns`` here is relative to it; the file's log times are ``epoch_ns + t_ns``).
-    The file appears under ``path`` only when complete.
+    FrameTransform channels (:func:`estimate_frame`: a filter's estimated attitude); ``events``
+    (objects with ``t_ns, level, text``) the ``foxglove.Log`` channel. ``chunk_size`` is the
+    uncompressed chunk size (bytes) after which a chunk is closed. A missing output directory
+    is created; an existing output that is not a regular file is refused
+    (:mod:`toolkit.atomic`). ``epoch_ns``: ns since the Unix epoch of t = 0 (every ``t_ns``
+    here is relative to it; the file's log times are ``epoch_ns + t_ns``). The file appears
+    under ``path`` only when complete. The same bytes as :class:`RecordingWriter` given the
+    same data in any number of time-ordered blocks.
     """
-    path = check_output(path)  # refuse devices, FIFOs, directories before any work
-    if chunk_size < 1:
-        raise InputError(f"{path}: chunk_size must be >= 1, got {chunk_size}")
-    chans = _check_channels(path, channels)
-    pose_t_ns, pose_q_BL = _check_pose(path, pose_t_ns, pose_q_BL)
-    epoch_ns = _check_epoch(path, epoch_ns, chans, events, pose_t_ns)
-    user = {str(k): str(v) for k, v in (metadata or {}).items()}
-
-    frames = _check_frames(path, frames, chans)
-    if frames and max((int(f.t_ns.max()) for f in frames if len(f.t_ns)), default=0) + epoch_ns > (
-        M.MAX_LOG_TIME_NS
-    ):
-        raise InputError(f"{path}: a frame channel's epoch_ns + t passes 2**63 - 1 ns")
-    table = _channel_table(chans, events, pose_t_ns, pose_q_BL, epoch_ns, frames)
-    stream = _time_ordered(table)
-    spans = _chunk_spans(stream.end_off, chunk_size)
-    compressed = _compress_chunks(stream, spans)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        f = _McapFile(fh)
-        f.head(table, M.channel_metadata(epoch_ns))
-        _write_metadata(f, scenario_toml, epoch_ns, filter_config, user)
-        for span, comp in zip(spans, compressed, strict=True):
-            f.chunk(stream, span, comp)
-        counts = f.finish(table, stream)
-        size = f.pos
-    per_topic = {c.topic: int(n) for c, n in zip(table, counts.tolist(), strict=True)}
-    t_start = int(stream.t[0]) - epoch_ns if len(stream.t) else 0
-    t_end = int(stream.t.max()) - epoch_ns if len(stream.t) else 0
-    return WriteSummary(
-        path=path,
-        messages_per_topic=per_topic,
-        bytes=size,
-        t_start_ns=t_start,
-        t_end_ns=t_end,
+    w = RecordingWriter(
+        path,
+        scenario_toml=scenario_toml,
+        filter_config=filter_config,
+        metadata=metadata,
+        events=events,
+        chunk_size=chunk_size,
         epoch_ns=epoch_ns,
     )
+    with w:
+        w.write_block(channels, pose_t_ns=pose_t_ns, pose_q_BL=pose_q_BL, frames=frames)
+        return w.close()
+
+
+class RecordingWriter:
+    """Write a recording block by block in bounded memory (a context manager).
+
+    ::
+
+        with RecordingWriter(path, scenario_toml=..., epoch_ns=..., events=...) as w:
+            for block in blocks:                      # time-ordered
+                w.write_block(block.channels, pose_t_ns=..., pose_q_BL=..., frames=...)
+            summary = w.close()                       # summary section, footer; renamed
+
+    The channel table (which toolkit channels, the truth pose and frame, the extra frame
+    channels, the events channel) is fixed by the first block (and ``events``); a later
+    block may leave a channel out (no samples) but not add one. Blocks are time-ordered:
+    no sample of a block is earlier than the latest time of the blocks before it (samples
+    AT that time are fine: they are merged with the ones held back). ``events`` given here
+    are merged into the stream at their times; more can come with a block (``events=``,
+    at or after the latest time written so far).
+
+    The bytes do not depend on the block split: every message record is placed in global
+    time order (ties by channel order), chunks close after ``chunk_size`` uncompressed
+    bytes of that order, and sequence numbers count per channel. So
+    :func:`write_recording` (one block) and any split give the same file. Memory: one
+    block's records, the records held at the block's last time, and less than one chunk.
+
+    The file is written under a temporary name (:func:`toolkit.atomic.atomic_path`: in the
+    command's output set when there is one) and appears under ``path`` after
+    :meth:`close`; an exception inside the ``with`` block (or :meth:`abort`) leaves
+    nothing.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        scenario_toml: str | None = None,
+        filter_config: FilterConfig | None = None,
+        metadata: Mapping[str, str] | None = None,
+        events: Sequence[EventLike] = (),
+        chunk_size: int = CHUNK_SIZE,
+        epoch_ns: int = 0,
+    ) -> None:
+        self.path = check_output(path)  # refuse devices, FIFOs, directories before any work
+        if chunk_size < 1:
+            raise InputError(f"{self.path}: chunk_size must be >= 1, got {chunk_size}")
+        self.chunk_size = int(chunk_size)
+        self.epoch_ns = _epoch(self.path, epoch_ns)
+        self._events = list(events)
+        _check_times(self.path, self.epoch_ns, [], self._events, None)
+        self._scenario_toml = scenario_toml
+        self._filter_config = filter_config
+        self._user = {str(k): str(v) for k, v in (metadata or {}).items()}
+        self._table: list[_ChannelDef] | None = None
+        self._cm: Any = None  # the atomic_path context of the temporary file
+        self._fh: BinaryIO | None = None
+        self._file: _McapFile | None = None
+        self._pool: ThreadPoolExecutor | None = None
+        self._held = _Stream.empty()  # sorted records at or after the latest time written
+        self._ready = _Stream.empty()  # sorted records before it, not yet in a chunk
+        self._limit: int | None = None  # latest log time of the blocks so far (absolute)
+        self._t_first: int | None = None  # log time of the file's first message record
+        self._t_max: int | None = None
+        self._summary: WriteSummary | None = None
+
+    # -- context manager
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is not None:
+            self.abort(exc)
+        elif self._summary is None:
+            self.close()
+
+    # -- blocks
+    def write_block(
+        self,
+        channels: Mapping[str, ChannelData],
+        *,
+        pose_t_ns: np.ndarray | None = None,
+        pose_q_BL: np.ndarray | None = None,
+        frames: Sequence[FrameChannel] = (),
+        events: Sequence[EventLike] = (),
+    ) -> None:
+        """Add one time-ordered block (arguments as :func:`write_recording`'s, times ns since
+        the epoch). InputError names the channel when a block is malformed, adds a channel
+        the first block did not have, or reaches back before the latest time written."""
+        if self._summary is not None:
+            raise InputError(f"{self.path}: the recording is closed; no more blocks")
+        path = self.path
+        chans = _check_channels(path, channels)
+        pose_t, pose_q = _check_pose(path, pose_t_ns, pose_q_BL)
+        events = list(events)
+        _check_times(path, self.epoch_ns, chans, events, pose_t)
+        frs = _check_frames(path, frames, chans)
+        if max((int(f.t_ns.max()) for f in frs if len(f.t_ns)), default=0) + self.epoch_ns > (
+            M.MAX_LOG_TIME_NS
+        ):
+            raise InputError(f"{path}: a frame channel's epoch_ns + t passes 2**63 - 1 ns")
+        first = self._table is None
+        if first:
+            self._table = _table(chans, pose_t is not None, frs, bool(self._events or events))
+        table = self._table
+        assert table is not None
+        parts = _block_records(
+            table, path, chans, pose_t, pose_q, frs, events, self.epoch_ns, self._limit
+        )
+        t_new = [int(p.t.max()) for p in parts if len(p.t)]
+        if first and self._events:  # the events known up front join the stream here
+            ev = table[-1]
+            parts.append(_event_records(ev, len(table) - 1, self._events, self.epoch_ns))
+        if first:
+            self._open()
+        merged = _merge([self._held, *parts])
+        if t_new:
+            self._limit = max(t_new) if self._limit is None else max(self._limit, max(t_new))
+        if self._limit is None:
+            self._held = merged
+            return
+        # everything before the latest time is final: no later block may precede it
+        k = int(np.searchsorted(merged.t, self._limit, side="left"))
+        self._ready = _concat_streams(self._ready, merged.slice(0, k))
+        self._held = merged.slice(k, len(merged))
+        self._flush(final=False)
+
+    def close(self) -> WriteSummary:
+        """Write what is held, the summary section and the footer; the file appears (at the
+        end of the output set, when the command has one). Returns what was written."""
+        if self._summary is not None:
+            return self._summary
+        if self._table is None:  # no block: the channel table holds only the events
+            self._table = _table([], False, [], bool(self._events))
+            if self._events:
+                self._held = _merge(
+                    [_event_records(self._table[-1], 0, self._events, self.epoch_ns)]
+                )
+            self._open()
+        try:
+            self._ready = _concat_streams(self._ready, self._held)
+            self._held = _Stream.empty()
+            self._flush(final=True)
+            assert self._file is not None and self._table is not None
+            counts = [c.count for c in self._table]
+            t0 = self._t_first if self._t_first is not None else 0
+            t1 = self._t_max if self._t_max is not None else 0
+            self._file.finish(counts, t0, t1)
+            size = self._file.pos
+            assert self._fh is not None
+            self._fh.close()
+            self._fh = None
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        self._shutdown_pool()
+        cm, self._cm = self._cm, None
+        cm.__exit__(None, None, None)  # renames now, or with the command's output set
+        epoch = self.epoch_ns
+        self._summary = WriteSummary(
+            path=self.path,
+            messages_per_topic={c.topic: int(c.count) for c in self._table},
+            bytes=size,
+            t_start_ns=t0 - epoch if self._t_first is not None else 0,
+            t_end_ns=t1 - epoch if self._t_max is not None else 0,
+            epoch_ns=epoch,
+        )
+        return self._summary
+
+    def abort(self, exc: BaseException | None = None) -> None:
+        """Stop writing: the temporary file is removed and nothing appears under ``path``."""
+        self._shutdown_pool()
+        if self._fh is not None:
+            with contextlib.suppress(OSError):
+                self._fh.close()
+            self._fh = None
+        cm, self._cm = self._cm, None
+        if cm is not None:
+            err = exc if exc is not None else _Aborted(f"{self.path}: writing aborted")
+            with contextlib.suppress(BaseException):
+                cm.__exit__(type(err), err, err.__traceback__)
+
+    # -- internals
+    def _open(self) -> None:
+        assert self._table is not None
+        self._cm = atomic_path(self.path)
+        tmp = self._cm.__enter__()
+        try:
+            self._fh = open(tmp, "wb")
+            self._file = _McapFile(self._fh)
+            self._file.head(self._table, M.channel_metadata(self.epoch_ns))
+            _write_metadata(
+                self._file, self._scenario_toml, self.epoch_ns, self._filter_config, self._user
+            )
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+
+    def _flush(self, final: bool) -> None:
+        """Write the complete chunks of the ready records (all of them when ``final``)."""
+        st = self._ready
+        if not len(st):
+            return
+        spans = _chunk_spans(st.end_off, self.chunk_size)
+        if not final:
+            a, b = spans[-1]
+            if int(st.end_off[b - 1]) - st.start(a) <= self.chunk_size:
+                spans = spans[:-1]  # not full yet: it may take records of the next block
+        if not spans:
+            return
+        if self._pool is None:
+            # zstandard releases the GIL: compress chunks on both cores (output does not depend on it)
+            self._pool = ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1))
+        assert self._file is not None and self._table is not None
+        try:
+            compressed = _compress_chunks(st, spans, self._pool)
+            for span, comp in zip(spans, compressed, strict=True):
+                self._file.chunk(st, span, comp)
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        done = spans[-1][1]
+        if self._t_first is None:
+            self._t_first = int(st.t[0])
+        t_max = int(st.t[:done].max())
+        self._t_max = t_max if self._t_max is None else max(self._t_max, t_max)
+        self._ready = st.slice(done, len(st))
+
+    def _shutdown_pool(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+
+class _Aborted(Exception):
+    """Thrown into the temporary file's context when writing stops without an exception."""
 
 
 # --- channel table and message records ---------------------------------------------------------
 
 
 @dataclass(slots=True)
-class _Channel:
-    """One channel of the file: its ids, schema and message records (concatenated)."""
+class _ChannelDef:
+    """One channel of the file: ids, schema, what feeds it, and its message count so far
+    (the next sequence number)."""
 
     cid: int
     sid: int
     topic: str
     schema_name: str
     schema_data: bytes
-    records: NDArray[np.uint8]  # all message records of the channel, back to back
-    lengths: NDArray[np.int64]  # record lengths
-    t_ns: NDArray[np.int64]  # log times
+    kind: str  # "toolkit", "pose", "frame" (the truth frame), "extra" (frames=), "events"
+    spec: S.ChannelSpec | None = None
+    child_frame_id: str = ""
+    count: int = 0
 
 
-def _channel_table(
-    chans: list[ChannelData],
-    events: Sequence[EventLike],
-    pose_t_ns: NDArray[np.int64] | None,
-    pose_q_BL: NDArray[np.float64] | None,
-    epoch_ns: int,
-    frames: Sequence[FrameChannel] = (),
-) -> list[_Channel]:
-    """Schemas, channels and message records: toolkit channels, then the truth pose and
-    frame, the extra frames, then events.
+def _table(
+    chans: list[ChannelData], has_pose: bool, frames: Sequence[FrameChannel], has_events: bool
+) -> list[_ChannelDef]:
+    """Schemas and channels: toolkit channels (contract order), then the truth pose and
+    frame, the extra frames, then events. Each channel gets its own schema record (ids
+    count from 1 in this order)."""
+    out: list[_ChannelDef] = []
 
-    Each channel gets its own schema record (ids count from 1 in this order); log
-    times (and the foxglove messages' stamps) are ``epoch_ns + t``.
-    """
-    out: list[_Channel] = []
-    for cd in chans:
+    def add(topic: str, name: str, data: bytes, kind: str, **kw: Any) -> None:
         i = len(out) + 1
-        rec = R.message_records(i, cd.t_ns + epoch_ns, S.encode_rows(cd.spec, cd.values))
-        lengths = np.full(len(cd), rec.shape[1], dtype=np.int64)
-        out.append(
-            _Channel(
-                i,
-                i,
-                cd.topic,
-                cd.spec.full_name,
-                S.schema_data(cd.spec),
-                rec.reshape(-1),
-                lengths,
-                cd.t_ns + epoch_ns,
-            )
-        )
-    variable: list[tuple[str, Any, NDArray[np.int64], list[bytes]]] = []
-    if pose_t_ns is not None and pose_q_BL is not None:
+        out.append(_ChannelDef(i, i, topic, name, data, kind, **kw))
+
+    for cd in chans:
+        add(cd.topic, cd.spec.full_name, S.schema_data(cd.spec), "toolkit", spec=cd.spec)
+    if has_pose:
         from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
         from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
-        t_abs = pose_t_ns + epoch_ns
-        variable.append((S.POSE_TOPIC, PoseInFrame, pose_t_ns, F.pose_payloads(t_abs, pose_q_BL)))
-        variable.append(
-            (
-                S.FRAME_TOPIC,
-                FrameTransform,
-                pose_t_ns,
-                F.frame_payloads(t_abs, pose_q_BL, F.BODY_FRAME_ID),
-            )
+        add(S.POSE_TOPIC, PoseInFrame.DESCRIPTOR.full_name, F.schema_data(PoseInFrame), "pose")
+        add(
+            S.FRAME_TOPIC,
+            FrameTransform.DESCRIPTOR.full_name,
+            F.schema_data(FrameTransform),
+            "frame",
+            child_frame_id=F.BODY_FRAME_ID,
         )
     for fr in frames:
         from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 
-        payloads = F.frame_payloads(fr.t_ns + epoch_ns, fr.q_BL, fr.child_frame_id)
-        variable.append((fr.topic, FrameTransform, fr.t_ns, payloads))
-    if events:
+        name = FrameTransform.DESCRIPTOR.full_name
+        add(
+            fr.topic, name, F.schema_data(FrameTransform), "extra", child_frame_id=fr.child_frame_id
+        )
+    if has_events:
         from foxglove_schemas_protobuf.Log_pb2 import Log
 
-        ev_t = np.array([int(e.t_ns) for e in events], dtype=np.int64)
-        variable.append((S.EVENTS_TOPIC, Log, ev_t, F.event_payloads(events, ev_t + epoch_ns)))
-    for topic, cls, t, payloads in variable:
-        i = len(out) + 1
-        recs = [
-            R.message_record(i, k, int(tk) + epoch_ns, p)
-            for k, (tk, p) in enumerate(zip(t.tolist(), payloads, strict=True))
-        ]
-        out.append(
-            _Channel(
+        add(S.EVENTS_TOPIC, Log.DESCRIPTOR.full_name, F.schema_data(Log), "events")
+    return out
+
+
+def _variable_records(
+    c: _ChannelDef, index: int, t_ns: NDArray[np.int64], payloads: list[bytes], epoch_ns: int
+) -> _Stream:
+    """Message records of a channel with variable-size payloads (foxglove messages)."""
+    recs = [
+        R.message_record(c.cid, c.count + k, int(tk) + epoch_ns, p)
+        for k, (tk, p) in enumerate(zip(t_ns.tolist(), payloads, strict=True))
+    ]
+    c.count += len(recs)
+    return _Stream(
+        np.frombuffer(b"".join(recs), dtype=np.uint8),
+        np.asarray(t_ns, dtype=np.int64) + epoch_ns,
+        np.full(len(recs), index, dtype=np.int64),
+        np.fromiter((len(r) for r in recs), dtype=np.int64, count=len(recs)),
+    )
+
+
+def _event_records(
+    c: _ChannelDef, index: int, events: Sequence[EventLike], epoch_ns: int
+) -> _Stream:
+    ev_t = np.array([int(e.t_ns) for e in events], dtype=np.int64)
+    return _variable_records(c, index, ev_t, F.event_payloads(events, ev_t + epoch_ns), epoch_ns)
+
+
+def _block_records(
+    table: list[_ChannelDef],
+    path: Path,
+    chans: list[ChannelData],
+    pose_t_ns: NDArray[np.int64] | None,
+    pose_q_BL: NDArray[np.float64] | None,
+    frames: list[FrameChannel],
+    events: list[EventLike],
+    epoch_ns: int,
+    limit: int | None,
+) -> list[_Stream]:
+    """The message records of one block, one part per channel in table order; log times
+    (and the foxglove messages' stamps) are ``epoch_ns + t``. Sequence numbers go on from
+    the blocks before (the table's counts)."""
+    by_topic = {c.topic: (i, c) for i, c in enumerate(table)}
+
+    def chan(topic: str, what: str) -> tuple[int, _ChannelDef]:
+        got = by_topic.get(topic)
+        if got is None:
+            raise InputError(
+                f"{path}: {what} {topic!r} was not in the first block; the channel table is "
+                "fixed by the first block (give every channel there, empty if need be)"
+            )
+        return got
+
+    parts: list[tuple[int, _Stream]] = []
+    for cd in chans:
+        i, c = chan(cd.topic, "channel")
+        t_abs = cd.t_ns + epoch_ns
+        rec = R.message_records(c.cid, t_abs, S.encode_rows(cd.spec, cd.values), c.count)
+        c.count += len(cd)
+        parts.append(
+            (
                 i,
-                i,
-                topic,
-                cls.DESCRIPTOR.full_name,
-                F.schema_data(cls),
-                np.frombuffer(b"".join(recs), dtype=np.uint8),
-                np.fromiter((len(r) for r in recs), dtype=np.int64, count=len(recs)),
-                t + epoch_ns,
+                _Stream(
+                    rec.reshape(-1),
+                    t_abs,
+                    np.full(len(cd), i, dtype=np.int64),
+                    np.full(len(cd), rec.shape[1], dtype=np.int64),
+                ),
             )
         )
-    return out
+    if pose_t_ns is not None and pose_q_BL is not None:
+        t_abs = pose_t_ns + epoch_ns
+        i, c = chan(S.POSE_TOPIC, "channel")
+        parts.append(
+            (i, _variable_records(c, i, pose_t_ns, F.pose_payloads(t_abs, pose_q_BL), epoch_ns))
+        )
+        i, c = chan(S.FRAME_TOPIC, "channel")
+        payloads = F.frame_payloads(t_abs, pose_q_BL, c.child_frame_id)
+        parts.append((i, _variable_records(c, i, pose_t_ns, payloads, epoch_ns)))
+    for fr in frames:
+        i, c = chan(fr.topic, "frame channel")
+        if c.kind != "extra" or c.child_frame_id != fr.child_frame_id:
+            raise InputError(f"{path}: frame channel {fr.topic!r} changed its child frame")
+        payloads = F.frame_payloads(fr.t_ns + epoch_ns, fr.q_BL, fr.child_frame_id)
+        parts.append((i, _variable_records(c, i, fr.t_ns, payloads, epoch_ns)))
+    if events:
+        i, c = chan(S.EVENTS_TOPIC, "channel")
+        parts.append((i, _event_records(c, i, events, epoch_ns)))
+    if limit is not None:
+        for i, p in parts:
+            if len(p.t) and int(p.t.min()) < limit:
+                raise InputError(
+                    f"{path}: {table[i].topic}: a sample at t = {(int(p.t.min()) - epoch_ns) / 1e9:.9g} s "
+                    f"comes before the latest time already written "
+                    f"({(limit - epoch_ns) / 1e9:.9g} s); blocks must be in time order"
+                )
+    return [p for _, p in sorted(parts, key=lambda ip: ip[0])]
 
 
 @dataclass(slots=True)
 class _Stream:
-    """Every message record in file order: global time order, ties by channel order."""
+    """Message records back to back with their log times, channel indexes (0-based, table
+    order) and lengths; in file order once merged (global time order, ties by channel
+    order)."""
 
     data: NDArray[np.uint8]  # the records, back to back
     t: NDArray[np.int64]  # log time per record
-    ch: NDArray[np.int64]  # channel index (0-based, table order) per record
+    ch: NDArray[np.int64]  # channel index per record
     length: NDArray[np.int64]  # record length
     end_off: NDArray[np.int64] = field(init=False)  # end offset of each record in ``data``
 
     def __post_init__(self) -> None:
         self.end_off = np.cumsum(self.length)
 
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @classmethod
+    def empty(cls) -> _Stream:
+        z = np.zeros(0, np.int64)
+        return cls(np.zeros(0, np.uint8), z, z, z)
+
     def start(self, a: int) -> int:
         """Byte offset in ``data`` of record ``a``."""
         return int(self.end_off[a - 1]) if a else 0
 
+    def slice(self, a: int, b: int) -> _Stream:
+        return _Stream(
+            self.data[self.start(a) : self.start(b)], self.t[a:b], self.ch[a:b], self.length[a:b]
+        )
 
-def _time_ordered(table: list[_Channel]) -> _Stream:
-    """Merge the channels' records by time (lexsort is stable: each channel keeps its order)."""
-    if not table:
-        z = np.zeros(0, np.int64)
-        return _Stream(np.zeros(0, np.uint8), z, z, z)
-    t_all = np.concatenate([c.t_ns for c in table])
-    ch_all = np.concatenate([np.full(len(c.t_ns), i, dtype=np.int64) for i, c in enumerate(table)])
-    len_all = np.concatenate([c.lengths for c in table])
-    base = np.cumsum([0] + [c.records.size for c in table])
+
+def _concat_streams(a: _Stream, b: _Stream) -> _Stream:
+    if not len(b):
+        return a
+    if not len(a):
+        return b
+    return _Stream(
+        np.concatenate([a.data, b.data]),
+        np.concatenate([a.t, b.t]),
+        np.concatenate([a.ch, b.ch]),
+        np.concatenate([a.length, b.length]),
+    )
+
+
+def _merge(parts: list[_Stream]) -> _Stream:
+    """Merge record sets by time (lexsort is stable: for equal time and channel, the order of
+    ``parts`` and of the records inside each is kept, which is each channel's sequence)."""
+    parts = [p for p in parts if len(p)]
+    if not parts:
+        return _Stream.empty()
+    t_all = np.concatenate([p.t for p in parts])
+    ch_all = np.concatenate([p.ch for p in parts])
+    len_all = np.concatenate([p.length for p in parts])
+    base = np.cumsum([0] + [p.data.size for p in parts])
     start_all = np.concatenate(
-        [
-            base[i] + np.concatenate(([0], np.cumsum(c.lengths)[:-1]))
-            if c.lengths.size
-            else c.lengths
-            for i, c in enumerate(table)
-        ]
+        [base[i] + np.concatenate(([0], p.end_off[:-1])) for i, p in enumerate(parts)]
     )
     order = np.lexsort((ch_all, t_all))
-    src = np.concatenate([c.records for c in table])
+    src = np.concatenate([p.data for p in parts]) if len(parts) > 1 else parts[0].data
     length = len_all[order]
     data = np.empty(int(length.sum()), dtype=np.uint8)
     _gather_records(src, start_all[order].astype(np.int64), length.astype(np.int64), data)
@@ -474,7 +782,9 @@ def _chunk_records(stream: _Stream, a: int, b: int) -> tuple[list[bytes], NDArra
     return parts, offsets
 
 
-def _compress_chunks(stream: _Stream, spans: list[tuple[int, int]]) -> list[_ChunkData]:
+def _compress_chunks(
+    stream: _Stream, spans: list[tuple[int, int]], pool: ThreadPoolExecutor
+) -> list[_ChunkData]:
     """Each chunk's records, compressed (zstd at the fixed level), with CRC and offsets."""
 
     def one(ab: tuple[int, int]) -> _ChunkData:
@@ -491,9 +801,7 @@ def _compress_chunks(stream: _Stream, spans: list[tuple[int, int]]) -> list[_Chu
         out.append(co.flush())
         return _ChunkData(b"".join(out), crc, size, offsets)
 
-    # zstandard releases the GIL: compress chunks on both cores (output does not depend on it)
-    with ThreadPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
-        return list(pool.map(one, spans))
+    return list(pool.map(one, spans))
 
 
 # --- the file --------------------------------------------------------------------------------
@@ -525,7 +833,7 @@ class _McapFile:
         self.pos += len(b)
         return off
 
-    def head(self, table: list[_Channel], channel_md: Mapping[str, str]) -> None:
+    def head(self, table: list[_ChannelDef], channel_md: Mapping[str, str]) -> None:
         """Magic, header, and the schema and channel records (repeated in the summary)."""
         self.write(R.MAGIC)
         self.write(R.header(S.PROFILE, LIBRARY))
@@ -581,24 +889,23 @@ class _McapFile:
             )
         )
 
-    def finish(self, table: list[_Channel], stream: _Stream) -> NDArray[np.int64]:
-        """DataEnd, the summary section, the footer and the closing magic; counts per channel."""
+    def finish(self, counts: list[int], t_start: int, t_end: int) -> None:
+        """DataEnd, the summary section, the footer and the closing magic.
+
+        ``counts``: messages per channel (table order); ``t_start``/``t_end``: the first
+        record's and the latest log time (0 without messages).
+        """
         self.write(R.data_end(self.crc))
-        counts = (
-            np.bincount(stream.ch, minlength=len(table))
-            if len(stream.ch)
-            else np.zeros(len(table), np.int64)
-        )
         stats = R.statistics(
-            message_count=len(stream.t),
+            message_count=sum(counts),
             schema_count=len(self.schema_recs),
             channel_count=len(self.channel_recs),
             attachment_count=len(self.attachment_index),
             metadata_count=len(self.metadata_index),
             chunk_count=len(self.chunk_index),
-            t_start=int(stream.t[0]) if len(stream.t) else 0,
-            t_end=int(stream.t.max()) if len(stream.t) else 0,
-            channel_message_counts=[(i + 1, int(n)) for i, n in enumerate(counts.tolist()) if n],
+            t_start=t_start,
+            t_end=t_end,
+            channel_message_counts=[(i + 1, int(n)) for i, n in enumerate(counts) if n],
         )
         self.crc = 0  # the summary CRC starts here
         summary_start = self.pos
@@ -624,7 +931,6 @@ class _McapFile:
         self.write(R.footer_head(summary_start, summary_offset_start))
         self.fh.write(self.crc.to_bytes(4, "little") + R.MAGIC)
         self.pos += 4 + len(R.MAGIC)
-        return counts
 
 
 def _write_metadata(
