@@ -112,9 +112,10 @@ def test_blocks_give_the_bytes_of_one_call(data, tmp_path, split, events_with_bl
         summary = w.close()
     assert path.read_bytes() == ref
     assert summary.bytes == len(ref)
-    assert sum(summary.messages_per_topic.values()) == make_reader(
-        open(path, "rb")
-    ).get_summary().statistics.message_count
+    assert (
+        sum(summary.messages_per_topic.values())
+        == make_reader(open(path, "rb")).get_summary().statistics.message_count
+    )
 
 
 def test_a_block_reaching_back_is_refused_and_nothing_appears(data, tmp_path):
@@ -151,12 +152,16 @@ def test_samples_at_the_previous_blocks_last_time_are_merged(data, tmp_path):
     with RecordingWriter(path, **data["kw"]) as w:
         gs, hs = g.t_ns <= t_edge, h.t_ns < t_edge  # gyro at t_edge in the first block,
         w.write_block(  # the horizon sample at t_edge in the second
-            {g.topic: ChannelData(g.spec, g.t_ns[gs], g.values[gs]),
-             h.topic: ChannelData(h.spec, h.t_ns[hs], h.values[hs])}
+            {
+                g.topic: ChannelData(g.spec, g.t_ns[gs], g.values[gs]),
+                h.topic: ChannelData(h.spec, h.t_ns[hs], h.values[hs]),
+            }
         )
         w.write_block(
-            {g.topic: ChannelData(g.spec, g.t_ns[~gs], g.values[~gs]),
-             h.topic: ChannelData(h.spec, h.t_ns[~hs], h.values[~hs])}
+            {
+                g.topic: ChannelData(g.spec, g.t_ns[~gs], g.values[~gs]),
+                h.topic: ChannelData(h.spec, h.t_ns[~hs], h.values[~hs]),
+            }
         )
     assert path.read_bytes() == ref.read_bytes()
 

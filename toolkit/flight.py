@@ -110,24 +110,42 @@ class SimSummary:
     bytes: int
 
 
-def simulate_recording(scenario: Scenario, out_path: Path, *, progress: bool = False) -> SimSummary:
-    """Simulate ``scenario`` and write every stream, navigation and truth to ``out_path`` (MCAP)."""
-    from toolkit.sim.closed_loop import simulate
-    from toolkit.telemetry.writer import Event, write_recording
+def simulate_recording(
+    scenario: Scenario, out_path: Path, *, progress: bool = False, block_s: float | None = None
+) -> SimSummary:
+    """Simulate ``scenario`` and write every stream, navigation and truth to ``out_path`` (MCAP).
 
-    sim = simulate(scenario, onboard=make_onboard(scenario), progress=progress)
+    The run is written block by block as it is simulated (``block_s`` seconds of simulated
+    time per block, :data:`toolkit.sim.closed_loop.BLOCK_S` by default): memory stays
+    bounded whatever the duration, and the bytes are those of writing the whole run at once.
+    """
+    from toolkit.sim.closed_loop import BLOCK_S, simulate_blocks
+    from toolkit.telemetry.writer import Event, RecordingWriter
+
     out_path = Path(out_path)  # the writer creates a missing directory (toolkit.atomic)
-    ws = write_recording(
+    writer = RecordingWriter(
         out_path,
-        sim.channels,
         scenario_toml=scenario.source_toml,
         filter_config=filter_config(scenario),
         metadata={"onboard_estimator": scenario.estimator.onboard, "producer": "toolkit simulate"},
-        events=[Event(t_ns=e.t_ns, level=e.level, text=e.text) for e in sim.events],
-        pose_t_ns=sim.pose_t_ns,
-        pose_q_BL=sim.pose_q_BL,
         epoch_ns=scenario.scenario.epoch_ns,  # [scenario].epoch_utc: log_time = epoch + t
     )
+    eclipse_time_s = 0.0
+    with writer:
+        for b in simulate_blocks(
+            scenario,
+            onboard=make_onboard(scenario),
+            progress=progress,
+            block_s=BLOCK_S if block_s is None else block_s,
+        ):
+            writer.write_block(
+                b.channels,
+                pose_t_ns=b.pose_t_ns,
+                pose_q_BL=b.pose_q_BL,
+                events=[Event(t_ns=e.t_ns, level=e.level, text=e.text) for e in b.events],
+            )
+            eclipse_time_s = b.eclipse_time_s
+        ws = writer.close()
     return SimSummary(
         path=out_path,
         scenario=scenario.scenario.name,
@@ -135,7 +153,7 @@ def simulate_recording(scenario: Scenario, out_path: Path, *, progress: bool = F
         seed=scenario.scenario.seed,
         onboard=scenario.estimator.onboard,
         messages_per_topic=dict(ws.messages_per_topic),
-        eclipse_time_s=sim.eclipse_time_s,
+        eclipse_time_s=eclipse_time_s,
         bytes=ws.bytes,
     )
 

@@ -70,7 +70,13 @@ PI_RT = 2  # dynamics steps per truth period
 PI_RC = 3  # dynamics steps per control period
 PI_NCTRL = 4  # number of control periods simulated (ticks 0..n_ctrl)
 PI_GG = 5  # 1: gravity-gradient torque on
-PI_SIZE = 6
+# index offsets of the output arrays (0 when they hold the whole run): row = global index -
+# offset, so the simulator can run block by block on block-sized arrays
+PI_GOFF = 6  # gyro arrays (gyro_err, gyro_meas, gyro_true): row = k - offset
+PI_AOFF = 7  # attitude-sensor arrays (att_nu, att_sun, C_LI_att, att_meas)
+PI_TOFF = 8  # truth arrays (C_LI_truth, truth_out)
+PI_COFF = 9  # control-tick arrays (C_LI_ctrl, bias_ctrl, ctrl_truth, onboard, act)
+PI_SIZE = 10
 
 # column layout of the ONBOARD channel (schema order): q_BI, roll/pitch/yaw, bias, omega
 OB_Q = 0
@@ -558,6 +564,9 @@ def run_ticks(
     ``[t_j, t_{j+1})`` with the torque held (zero-order hold), recording on the
     way every gyro increment, attitude measurement and truth row whose time
     falls in ``(t_j, t_{j+1}]``, and the truth at ``t_{j+1}`` in ``ctrl_truth``.
+    Array rows are the global indices minus the offsets ``pi[PI_*OFF]`` (a block of
+    the run); times and commands use the global indices, so a run in blocks computes
+    exactly what one call over the whole run computes.
 
     Gyro output (eq. 1): ``phi_k = A theta_k + gyro_err[k]`` where ``theta_k``
     is the RK4-integrated body angle over the period and ``gyro_err`` holds the
@@ -569,6 +578,7 @@ def run_ticks(
     rc = pi[PI_RC]
     n_ctrl = pi[PI_NCTRL]
     gg = pi[PI_GG] != 0
+    goff, aoff, toff, coff = pi[PI_GOFF], pi[PI_AOFF], pi[PI_TOFF], pi[PI_COFF]
     h = pf[PF_H]
     J = pf[PF_J : PF_J + 9].copy().reshape(3, 3)
     Jinv = pf[PF_JINV : PF_JINV + 9].copy().reshape(3, 3)
@@ -579,21 +589,22 @@ def run_ticks(
     t_ctrl = pf[PF_TCTRL]
     k1, k2, k3, k4, xt = np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX)
     for j in range(j0, j1):
+        jc = j - coff
         if ideal:
             for c in range(OB_SIZE):
-                onboard[j, c] = ctrl_truth[j, c]
+                onboard[jc, c] = ctrl_truth[jc, c]
         command_at(j * t_ctrl, pf, cmd_t, cmd_e, cmd)
         pid_torque(
-            onboard[j, OB_EULER : OB_EULER + 3],
-            onboard[j, OB_OMEGA : OB_OMEGA + 3],
+            onboard[jc, OB_EULER : OB_EULER + 3],
+            onboard[jc, OB_OMEGA : OB_OMEGA + 3],
             cmd,
             integ,
             pf,
             tq,
         )
         for i in range(3):
-            act[j, i] = tq[i]
-            act[j, 3 + i] = x[7 + i]
+            act[jc, i] = tq[i]
+            act[jc, 3 + i] = x[7 + i]
         if j >= n_ctrl:
             continue
         m0 = j * rc
@@ -605,7 +616,7 @@ def run_ticks(
                 rk4_step(x, m * h, h, tq, J, Jinv, k1, k2, k3, k4, xt)
             m1 = m + 1
             if m1 % rg == 0:
-                k = m1 // rg - 1
+                k = m1 // rg - 1 - goff
                 for i in range(3):
                     gyro_true[k, i] = x[10 + i]
                 for i in range(3):
@@ -616,7 +627,8 @@ def run_ticks(
                 x[11] = 0.0
                 x[12] = 0.0
             if m1 % ra == 0:
-                _att_sample(m1 // ra, x, C_LI_att, att_nu, att_sun, att_meas)
+                _att_sample(m1 // ra - aoff, x, C_LI_att, att_nu, att_sun, att_meas)
             if m1 % rt == 0:
-                _truth_row(x, C_LI_truth[m1 // rt], J, truth_out[m1 // rt])
-        _ctrl_truth_row(x, C_LI_ctrl[j + 1], bias_ctrl[j + 1], ctrl_truth[j + 1])
+                kt = m1 // rt - toff
+                _truth_row(x, C_LI_truth[kt], J, truth_out[kt])
+        _ctrl_truth_row(x, C_LI_ctrl[jc + 1], bias_ctrl[jc + 1], ctrl_truth[jc + 1])

@@ -123,6 +123,64 @@ def gyro_errors(
     return GyroErrors(error_B_rad=err, bias_B_rad_s=bias, angle_noise_B_rad=beta, readout_rad=e)
 
 
+class GyroErrorStream:
+    """The error terms of :func:`gyro_errors` drawn a piece at a time, for a run in blocks.
+
+    ``next(n)`` returns the next ``n`` periods (a :class:`GyroErrors` whose ``bias_B_rad_s``
+    and ``readout_rad`` hold ``n + 1`` rows: the last period's end, then the new ones).
+    Concatenated, the pieces are bitwise those of one ``gyro_errors(N, ...)`` call: numpy's
+    Generator draws the same normals in pieces as at once (the two streams are consumed
+    in the same order), the bias random walk carries its running sum (a cumulative sum is
+    sequential, so summing on from the carried value adds in the same order) and the
+    readout error carries the last accumulated-angle error ``e``.
+    """
+
+    def __init__(
+        self,
+        params: GyroParams,
+        rng_random_walk: np.random.Generator,
+        rng_readout: np.random.Generator,
+    ) -> None:
+        cov = params.noise_covariance()
+        # the same Cholesky factor as gyro_errors
+        self._l11 = math.sqrt(cov[0, 0])
+        self._l21 = cov[1, 0] / self._l11 if self._l11 > 0 else 0.0
+        self._l22 = math.sqrt(max(cov[1, 1] - self._l21 * self._l21, 0.0))
+        self._p = params
+        self._rw, self._ro = rng_random_walk, rng_readout
+        self._bias0 = np.empty(3)
+        self._bias0[:] = params.bias0_rad_s
+        self._sum: F64 | None = None  # running sum of alpha (None before the first period)
+        self._bias_last = self._bias0.copy()
+        self._e_last: F64 | None = None  # e at the last period's end (None: not drawn yet)
+
+    def next(self, n: int) -> GyroErrors:
+        """The next ``n`` >= 0 periods."""
+        z = self._rw.standard_normal((n, 2, 3))
+        beta = self._l11 * z[:, 0]
+        alpha = self._l21 * z[:, 0] + self._l22 * z[:, 1]
+        bias = np.empty((n + 1, 3))
+        bias[0] = self._bias_last
+        if n:
+            if self._sum is None:
+                s = np.cumsum(alpha, axis=0)
+            else:
+                s = np.cumsum(np.concatenate([self._sum[None], alpha]), axis=0)[1:]
+            self._sum = s[-1].copy()
+            bias[1:] = s
+            bias[1:] += self._bias0
+        if self._e_last is None:  # the first piece draws e_0 too
+            e = self._p.sigma_e * self._ro.standard_normal((n + 1, 3))
+        else:
+            e = np.empty((n + 1, 3))
+            e[0] = self._e_last
+            e[1:] = self._p.sigma_e * self._ro.standard_normal((n, 3))
+        self._e_last = e[-1].copy()
+        self._bias_last = bias[-1].copy()
+        err = self._p.t_gyro_s * bias[:-1] + beta + (e[1:] - e[:-1])
+        return GyroErrors(error_B_rad=err, bias_B_rad_s=bias, angle_noise_B_rad=beta, readout_rad=e)
+
+
 @dataclass(frozen=True, slots=True)
 class GyroMeasurement:
     """dtheta_B_rad (n, 3) measured increments phi_k; bias_B_rad_s (n+1, 3) true bias at k T;
