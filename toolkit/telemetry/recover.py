@@ -30,13 +30,14 @@ from __future__ import annotations
 import re
 import struct
 import zlib
+from collections.abc import Generator
 from dataclasses import dataclass, field
 
 import numpy as np
 import zstandard
-from numba import njit
 from numpy.typing import NDArray
 
+from toolkit._jit import njit
 from toolkit.errors import InputError
 from toolkit.telemetry import foxglove as F
 from toolkit.telemetry import metadata as M
@@ -278,6 +279,8 @@ class Scan:
     #: message blocks whose channel was not (yet) known: decoded again after the scan
     orphan_blocks: list[tuple[NDArray[np.uint8], Walked]] = field(default_factory=list)
     epoch_hint: int = 0
+    #: message records outside chunks (a chunk index does not bound their times)
+    top_level_messages: int = 0
 
     def lose(self, text: str, lost_bytes: int = 0, span: tuple[int, int] | None = None) -> None:
         self.damage.append(text)
@@ -330,6 +333,26 @@ class Scan:
         except UnicodeDecodeError:
             raise RecordError(f"attachment '{name}' is not UTF-8 text") from None
 
+    def kind_of(self, cid: int) -> tuple[str, S.ChannelSpec | None] | None:
+        """How channel ``cid`` is read: (kind, toolkit spec), None when it has no channel
+        record. Kinds: "toolkit", "pose", "frame", "events", "unknown" (counted only)."""
+        ch = self.channels.get(cid)
+        if ch is None:
+            return None
+        sid, topic, enc = ch
+        sname, senc = self.schemas.get(sid, ("", ""))
+        spec = S.BY_TOPIC.get(topic)
+        protobuf = enc == "protobuf" and senc == "protobuf"
+        if spec is not None and protobuf and sname == spec.full_name:
+            return "toolkit", spec
+        if topic == S.POSE_TOPIC and protobuf and sname == F.POSE_SCHEMA:
+            return "pose", None
+        if protobuf and sname == F.FRAME_SCHEMA:
+            return "frame", None
+        if topic == S.EVENTS_TOPIC and protobuf and sname == F.LOG_SCHEMA:
+            return "events", None
+        return "unknown", None
+
     def topic_of(self, cid: int) -> Topic | None:
         ch = self.channels.get(cid)
         if ch is None:
@@ -338,24 +361,15 @@ class Scan:
         acc = self.by_topic.get(topic)
         if acc is not None:
             return acc
-        sname, senc = self.schemas.get(sid, ("", ""))
-        spec = S.BY_TOPIC.get(topic)
-        protobuf = enc == "protobuf" and senc == "protobuf"
-        if spec is not None and protobuf and sname == spec.full_name:
-            acc = Topic(spec, "toolkit")
-        elif topic == S.POSE_TOPIC and protobuf and sname == F.POSE_SCHEMA:
-            acc = Topic(None, "pose")
-        elif protobuf and sname == F.FRAME_SCHEMA:
-            acc = Topic(None, "frame")
-        elif topic == S.EVENTS_TOPIC and protobuf and sname == F.LOG_SCHEMA:
-            acc = Topic(None, "events")
-        else:
-            acc = Topic(None, "unknown")
-            if spec is not None:
-                self.issues.append(
-                    f"{topic}: schema '{sname}' ({enc or 'no'} encoding) is not the toolkit's "
-                    f"{spec.full_name}; channel skipped"
-                )
+        kind, spec = self.kind_of(cid)  # type: ignore[misc]
+        acc = Topic(spec, kind)
+        named = S.BY_TOPIC.get(topic)
+        if kind == "unknown" and named is not None:
+            sname = self.schemas.get(sid, ("", ""))[0]
+            self.issues.append(
+                f"{topic}: schema '{sname}' ({enc or 'no'} encoding) is not the toolkit's "
+                f"{named.full_name}; channel skipped"
+            )
         self.by_topic[topic] = acc
         return acc
 
@@ -682,6 +696,18 @@ def _mi_before(b: bytes, lo: int, stop: int, channels: dict) -> tuple[int, dict[
 
 def scan(b: bytes, sc: Scan, summary: Summary | None) -> int:
     """Scan the data section; returns where it ended (the DataEnd record's end, or len(b))."""
+    steps = scan_steps(b, sc, summary)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return int(done.value)
+
+
+def scan_steps(b: bytes, sc: Scan, summary: Summary | None) -> Generator[int, None, int]:
+    """:func:`scan` one top-level record at a time: yields the offset of each record before
+    reading it (a streaming reader drains ``sc`` between steps and may look at the opcode
+    there); returns where the data section ended. ``b`` may be an mmap."""
     n = len(b)
     end = summary.start if summary is not None else n
     pos = 8
@@ -696,6 +722,7 @@ def scan(b: bytes, sc: Scan, summary: Summary | None) -> int:
         pos = resync(b, pos, end, sc.channels)
     last_t: int | None = None
     while pos < end:
+        yield pos
         e = _record_ok(b, pos, end)
         op = b[pos]
         if e > 0 and op != R.OP_CHUNK and not _follows(b, e, end):
@@ -781,6 +808,7 @@ def _truncated_at(b: bytes, pos: int, n: int) -> bool:
 
 
 def _top_level_message(b: bytes, sc: Scan, pos: int, end: int) -> None:
+    sc.top_level_messages += 1
     cid = struct.unpack_from("<H", b, pos + 9)[0]
     t = struct.unpack_from("<Q", b, pos + 15)[0]
     arr = np.frombuffer(b, dtype=np.uint8)
