@@ -98,3 +98,24 @@ def test_info_times_the_viewer_channels_too(rec, tmp_path):
     assert d2["channels"][S.POSE_TOPIC]["dropped"].get("damaged", 0) > 0
     lost = sum(c["dropped"].get("damaged", 0) for c in d2["channels"].values())
     assert lost == d2["lost_messages_min"]
+
+
+def test_table_prints_brackets_from_the_file_as_they_are(tmp_path, capsys):
+    """Topic, schema and issue text come from the file: rich must not read "[x]" as markup."""
+    from mcap.writer import Writer
+
+    p = tmp_path / "brackets.mcap"
+    with open(p, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="test")
+        sid = w.register_schema("pkg.Gyro[v2]", "protobuf", b"")
+        cid = w.register_channel(S.GYRO.topic, "protobuf", sid)
+        oid = w.register_channel("/cam[0]/image", "protobuf", sid)
+        for k in range(3):
+            w.add_message(cid, k * 100, b"x", k * 100)
+            w.add_message(oid, k * 100, b"x", k * 100)
+        w.finish()
+    run_info(p, as_json=False)
+    out = capsys.readouterr().out
+    assert "schema 'pkg.Gyro[v2]'" in " ".join(out.split())  # the issue line (maybe wrapped)
+    assert "/cam[0]/image" in out  # the table row of the foreign channel

@@ -100,10 +100,14 @@ def run_info(path: Path, as_json: bool) -> int:
     else:
         from rich.console import Console
         from rich.table import Table
+        from rich.text import Text
 
+        # names and lines come from the file: never read as rich markup ("[x]" stays "[x]")
         con = Console()
         con.print(
-            f"[bold]{d['path']}[/bold]  scenario: {d['scenario'] or '-'}  messages: {d['total_messages']}"
+            Text(d["path"], style="bold"),
+            f" scenario: {d['scenario'] or '-'}  messages: {d['total_messages']}",
+            markup=False,
         )
         tab = Table(show_lines=False)
         tab.add_column(
@@ -115,8 +119,8 @@ def run_info(path: Path, as_json: bool) -> int:
         for topic, c in d["channels"].items():
             rate = c.get("rate_hz")
             tab.add_row(
-                topic,
-                c["schema"].removeprefix(f"{S.PACKAGE}."),
+                Text(topic),
+                Text(c["schema"].removeprefix(f"{S.PACKAGE}.")),
                 str(c["messages"]),
                 "-" if rate is None else f"{rate:.3f}",
                 _t(c.get("first_ns")),
@@ -126,15 +130,16 @@ def run_info(path: Path, as_json: bool) -> int:
             )
         con.print(tab)
         for name, keys in d["metadata"].items():
-            con.print(f"metadata {name}: {len(keys)} keys")
+            con.print(f"metadata {name}: {len(keys)} keys", markup=False)
         for line in d["issues"]:
-            con.print(f"[yellow]issue[/yellow] {line}")
+            con.print(Text("issue", style="yellow"), line, markup=False)
         for line in d["damage"]:
-            con.print(f"[red]damage[/red] {line}")
+            con.print(Text("damage", style="red"), line, markup=False)
         if d["damaged"]:
             how = "" if d["counts_exact"] else " at least"
             con.print(
-                f"[red]damaged: {d['lost_bytes']} bytes,{how} {d['lost_messages_min']} messages "
-                "lost[/red]"
+                f"damaged: {d['lost_bytes']} bytes,{how} {d['lost_messages_min']} messages lost",
+                style="red",
+                markup=False,
             )
     return EXIT_DAMAGED if d["damaged"] else EXIT_OK
