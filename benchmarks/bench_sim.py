@@ -11,13 +11,25 @@
   equations (the baseline, measured here).
 
 First-call compilation is excluded (a warm-up run fills numba's cache).
+
+Streaming (issue 12): ``toolkit simulate`` of 1, 3 and 30 days (``--days``), each a child
+process whose peak RSS and CPU come from wait4; target <= 400 MB peak whatever the
+duration. The import floor (a child that only imports what ``toolkit simulate`` imports)
+is measured in the same run, so "data" = peak - floor is the part that could grow with
+the duration. ``--peer DIR`` runs the same commands from another checkout side by side
+(e.g. the code before streaming: 952 MB for one day).
+
+    python benchmarks/bench_sim.py [--no-day] [--days 1,3,30] [--peer DIR] [--no-stream]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -26,6 +38,12 @@ from toolkit.sim import kernels as K
 from toolkit.sim.closed_loop import simulate
 from toolkit.sim.dynamics import propagate
 from toolkit.sim.onboard import IdealEstimator, OnboardEstimate
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from children import DAY_S, import_floor, parse_days, peer_env, run_child, toolkit_cmd  # noqa: E402
+
+#: what `toolkit simulate` imports before it reads any data
+SIM_IMPORTS = "toolkit.cli,toolkit.flight,toolkit.sim.closed_loop,toolkit.telemetry.writer,numba"
 
 
 class Delegating:
@@ -79,7 +97,14 @@ def _numpy_rk4(x, h, J, Jinv, n_steps):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-day", action="store_true", help="skip the one-day run")
+    ap.add_argument("--days", default="1,3,30", help="durations of the streaming runs (days)")
+    ap.add_argument("--peer", type=Path, default=None, help="another checkout, run side by side")
+    ap.add_argument("--no-stream", action="store_true", help="skip the streaming runs")
+    ap.add_argument("--only-stream", action="store_true", help="only the streaming runs")
     args = ap.parse_args()
+    if args.only_stream:
+        streaming(parse_days(args.days), args.peer)
+        return
 
     orbit = load_scenario("paper", scenario={"duration_s": 5700.0})
     simulate(load_scenario("paper", scenario={"duration_s": 10.0}))  # compile / load the cache
@@ -130,6 +155,49 @@ def main() -> None:
             f"wall {t_day / 30.0:5.2f} of it; "
             f"{86400.0 * day.rates.dynamics_hz / c_day / 1e6:5.2f} M RK4 steps per CPU s"
         )
+
+    if not args.no_stream:
+        streaming(parse_days(args.days), args.peer)
+
+
+def streaming(days: list[float], peer: Path | None) -> None:
+    """Peak RSS and CPU of `toolkit simulate` per duration (children measured by wait4)."""
+    floor = import_floor(SIM_IMPORTS)
+    print(
+        f"\nstreaming `toolkit simulate` (paper scenario); target <= 400 MB peak. Floors: the "
+        f"imports alone {floor.peak_mb:.0f} MB; 'growth' = peak - peak of a 60 s run (imports, "
+        "compiled kernels loaded, one block): what grows with the duration"
+    )
+    print(
+        f"{'run':>6s} {'days':>5s} {'wall s':>8s} {'CPU s':>8s} {'peak MB':>8s} "
+        f"{'growth MB':>9s} {'file MB':>8s} {'CPU s/day':>9s}"
+    )
+    runs = [("this", None)] + ([("peer", peer)] if peer is not None else [])
+    with tempfile.TemporaryDirectory(prefix="bench_sim_") as tmp:
+        short: dict[str, float] = {}
+        for name, where in runs:  # warms the numba cache too (compilation is not measured)
+            for _ in range(2):
+                c = run_child(
+                    toolkit_cmd("simulate", "--duration", "60", "-q", "-o", f"{tmp}/w.mcap"),
+                    env=peer_env(where),
+                )
+            short[name] = c.peak_mb
+        for d in days:
+            for name, where in runs:
+                out = Path(tmp) / f"{name}_{d:g}d.mcap"
+                c = run_child(
+                    toolkit_cmd("simulate", "--duration", f"{d * DAY_S:g}", "-q", "-o", str(out)),
+                    env=peer_env(where),
+                )
+                if c.returncode != 0:
+                    print(f"{name:>6s} {d:5g}  failed ({c.returncode}): {c.stderr.strip()[-200:]}")
+                    continue
+                size = out.stat().st_size / 1e6
+                out.unlink()  # 30 days are 3 GB
+                print(
+                    f"{name:>6s} {d:5g} {c.wall_s:8.1f} {c.cpu_s:8.1f} {c.peak_mb:8.0f} "
+                    f"{c.peak_mb - short[name]:9.0f} {size:8.0f} {c.cpu_s / d:9.1f}"
+                )
 
 
 if __name__ == "__main__":

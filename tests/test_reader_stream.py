@@ -117,6 +117,9 @@ def test_time_span_from_the_indexes(long_sim) -> None:
         min(int(c.t_ns[0]) for c in sensors),
         max(int(c.t_ns[-1]) for c in sensors),
     )
+    assert rs.message_counts is not None
+    assert rs.message_counts[S.TRUTH.topic] == len(ref.channels[S.TRUTH.topic])
+    assert rs.message_counts[S.POSE_TOPIC] == ref.other_topics[S.POSE_TOPIC]
     rs.close()
 
 

@@ -111,16 +111,22 @@ class SimSummary:
     bytes: int
 
 
+#: simulated seconds per block written by :func:`simulate_recording`. Measured (6 h of the
+#: paper scenario): 1 h blocks peak at 232 MB, 10 min at 178 MB (a 60 s run: 163 MB), for 4 %
+#: more CPU; the writer's merge copies a block's records a few times
+RECORD_BLOCK_S = 600.0
+
+
 def simulate_recording(
     scenario: Scenario, out_path: Path, *, progress: bool = False, block_s: float | None = None
 ) -> SimSummary:
     """Simulate ``scenario`` and write every stream, navigation and truth to ``out_path`` (MCAP).
 
     The run is written block by block as it is simulated (``block_s`` seconds of simulated
-    time per block, :data:`toolkit.sim.closed_loop.BLOCK_S` by default): memory stays
-    bounded whatever the duration, and the bytes are those of writing the whole run at once.
+    time per block, :data:`RECORD_BLOCK_S` by default): memory stays bounded whatever the
+    duration, and the bytes are those of writing the whole run at once (any block size).
     """
-    from toolkit.sim.closed_loop import BLOCK_S, simulate_blocks
+    from toolkit.sim.closed_loop import simulate_blocks
     from toolkit.telemetry.writer import Event, RecordingWriter
 
     out_path = Path(out_path)  # the writer creates a missing directory (toolkit.atomic)
@@ -137,7 +143,7 @@ def simulate_recording(
             scenario,
             onboard=make_onboard(scenario),
             progress=progress,
-            block_s=BLOCK_S if block_s is None else block_s,
+            block_s=RECORD_BLOCK_S if block_s is None else block_s,
         ):
             writer.write_block(
                 b.channels,

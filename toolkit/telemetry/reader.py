@@ -483,9 +483,10 @@ class RecordingStream:
     returns, delivered block by block.
 
     Known when opened: ``path``, ``scenario_toml``, ``filter_config``, ``metadata``,
-    ``epoch_ns``, ``epoch_utc`` and ``time_span_ns`` (the first and last log time of the
-    sensor channels, ns since the epoch, from the summary's chunk and message indexes; None
-    when the file has no usable summary). Complete once :meth:`blocks` is exhausted:
+    ``epoch_ns``, ``epoch_utc``, ``time_span_ns`` (the first and last log time of the
+    sensor channels :data:`SENSOR_TOPICS`, ns since the epoch, from the summary's chunk and
+    message indexes; None when the file has no usable summary) and ``message_counts``
+    (per channel, as the summary states them). Complete once :meth:`blocks` is exhausted:
     ``report`` (:class:`ReadReport`), ``total_messages``, ``events``, ``other_topics``,
     ``other_t_ns``.
 
@@ -539,6 +540,16 @@ class RecordingStream:
         self.filter_config: FilterConfig | None = _filter_config(sc, rep0)
         self._fc_issues = rep0.issues
         self.time_span_ns: tuple[int, int] | None = self._time_span()
+        #: messages per channel the summary's statistics state (before any cleaning; None
+        #: without a usable summary): a replay can size its evaluation sample up front
+        self.message_counts: dict[str, int] | None = (
+            None
+            if sc.stats_counts is None
+            else {
+                tp: int(sc.stats_counts.get(cid, 0))
+                for cid, (_s, tp, _e) in sorted(sc.channels.items())
+            }
+        )
         self._gyro_range = V.gyro_range_from_metadata(md)
         # complete after blocks()
         self.report = ReadReport()
