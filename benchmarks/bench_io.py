@@ -9,10 +9,20 @@ instead: for each uncompressed chunk size, the file size, the read time (without
 content checks, best of 5 interleaved, as a ratio to the default in the same run) and
 what one damaged chunk costs (its mean span in seconds of telemetry: the most a bit flip
 that breaks zstd loses).
+
+``python benchmarks/bench_io.py stream [--days 1,3,30] [--keep DIR] [--block-s S]`` reads
+simulated recordings of those durations (made once with ``toolkit simulate``, kept in
+DIR) with the streaming reader (``open_recording(...).blocks()``) and with
+``read_recording``, each in its own child process, side by side: wall and CPU time, peak
+RSS (wait4), messages per CPU second. ``read_recording`` holds the whole recording, so it
+is skipped beyond ``--whole-max-days`` (default 3). A child that only imports the reader
+gives the floor every run pays.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import sys
 import tempfile
 import time
@@ -21,6 +31,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from children import import_floor, parse_days, run_child, simulated_recording  # noqa: E402
 from test_telemetry_fixtures import synthetic_channels, synthetic_events, synthetic_pose  # noqa: E402
 
 from toolkit.config import filter_config, load_scenario  # noqa: E402
@@ -139,8 +151,70 @@ def chunks(duration: float) -> None:
         )
 
 
+#: a child that reads one recording one way and prints what it read
+READ_CHILD = r"""
+import json, sys, time
+from pathlib import Path
+from toolkit.telemetry.reader import open_recording, read_recording
+how, path, block_s = sys.argv[1], Path(sys.argv[2]), float(sys.argv[3])
+if how == "whole":
+    d = read_recording(path)
+    rows = sum(len(c) for c in d.channels.values())
+    total, damaged = d.total_messages, d.report.damaged
+else:
+    rs = open_recording(path)
+    rows = blocks = 0
+    for blk in rs.blocks(block_s):
+        rows += sum(len(c) for c in blk.values())
+        blocks += 1
+    total, damaged = rs.total_messages, rs.report.damaged
+print(json.dumps({"rows": rows, "messages": total, "damaged": damaged}))
+"""
+
+
+def stream(days: list[float], keep: Path, block_s: float, whole_max_days: float) -> None:
+    floor = import_floor("toolkit.telemetry.reader")
+    print(
+        f"reader import floor {floor.peak_mb:.0f} MB; blocks of {block_s:g} s; the same rows "
+        "from both (checked)"
+    )
+    print(
+        f"{'days':>5s} {'file MB':>8s} {'reader':>8s} {'wall s':>7s} {'CPU s':>7s} "
+        f"{'peak MB':>8s} {'M msg/CPU s':>11s}"
+    )
+    warm = simulated_recording(keep, 60 / 86400)[0]  # numba cache loaded before timing
+    run_child([sys.executable, "-c", READ_CHILD, "stream", str(warm), str(block_s)])
+    for d in days:
+        path, _made = simulated_recording(keep, d)
+        rows = {}
+        for how in ("stream", "whole"):
+            if how == "whole" and d > whole_max_days:
+                print(f"{d:5g} {'':8s} {'whole':>8s}  skipped (holds the whole recording)")
+                continue
+            c = run_child([sys.executable, "-c", READ_CHILD, how, str(path), str(block_s)])
+            if c.returncode != 0:
+                print(f"{d:5g} {how:>8s} failed: {c.stderr.strip()[-300:]}")
+                continue
+            out = json.loads(c.stdout.strip().splitlines()[-1])
+            rows[how] = out["rows"]
+            print(
+                f"{d:5g} {path.stat().st_size / 1e6:8.0f} {how:>8s} {c.wall_s:7.2f} {c.cpu_s:7.2f} "
+                f"{c.peak_mb:8.0f} {out['messages'] / c.cpu_s / 1e6:11.2f}"
+            )
+        if len(rows) == 2 and rows["stream"] != rows["whole"]:
+            print(f"      rows differ: stream {rows['stream']}, whole {rows['whole']}")
+
+
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "chunks":
         chunks(float(sys.argv[2]) if len(sys.argv) > 2 else 21600.0)
+    elif len(sys.argv) > 1 and sys.argv[1] == "stream":
+        ap = argparse.ArgumentParser(prog="bench_io.py stream")
+        ap.add_argument("--days", default="1,3,30")
+        ap.add_argument("--keep", type=Path, default=Path(tempfile.gettempdir()) / "bench_days")
+        ap.add_argument("--block-s", type=float, default=3600.0)
+        ap.add_argument("--whole-max-days", type=float, default=3.0)
+        a = ap.parse_args(sys.argv[2:])
+        stream(parse_days(a.days), a.keep, a.block_s, a.whole_max_days)
     else:
         main()
