@@ -1,36 +1,31 @@
 """Write a replay's products to a Rerun ``.rrd`` (the entity tree is documented in README.md).
 
-Everything is logged on the ``sim_time`` timeline as durations (int64 ns since
-the scenario epoch), bulk data with ``send_columns`` and styling with static
-``SeriesLines`` / ``SeriesPoints``. Angles are logged in degrees and gyro
-biases in deg/h, because those are what an engineer reads; every entity name
-ends in its unit (``error_deg``, ``sigma_deg_per_h``).
+Everything is logged on the ``sim_time`` timeline as durations (int64 ns since the
+scenario epoch), bulk data with ``send_columns`` and styling with static
+``SeriesLines`` / ``SeriesPoints``. Display units: angles in degrees, gyro biases in
+deg/h, torque in µN m, wheel momentum in mN m s, scale factors in ppm, misalignments
+in mrad; every entity name ends in its unit (``error_deg``, ``sigma_deg_per_h``).
 
-Each 1 sigma envelope is logged twice: as ``rr.Measurements`` (values 0,
-variances sigma^2), which the viewer draws as a translucent band around zero
-(the archetype is marked unstable in rerun-sdk 0.41), and as two plain
-``+1σ`` / ``-1σ`` lines that will keep working if the band changes.
+Each 1 sigma envelope is logged twice: as ``rr.Measurements`` (values 0, variances
+sigma^2), which the viewer draws as a translucent band around zero (the archetype is
+marked unstable in rerun-sdk 0.41), and as two plain ``+1σ`` / ``−1σ`` lines that will
+keep working if the band changes.
 
-Decimation. A one-day replay has 864,000 gyro-rate steps per filter and about
-fifty gyro-rate series; logging them all would make a file of a few hundred MB
-that the web viewer draws slowly, while a plot is at most a few thousand pixels
-wide. Series with more than :data:`DECIMATE_ABOVE_ROWS` rows are therefore
-reduced to the minimum and the maximum of each time bucket (min/max-preserving:
-every peak of an error, every sawtooth tooth of a sigma between corrections
-survives, and the envelope of the plot is exactly the envelope of the data).
-The bucket is :data:`DECIMATION_BUCKET_S` for long runs, and shorter for a
-short run sampled fast (span / :data:`DECIMATION_TARGET_BUCKETS`), so a
-three-minute bench trial at 286 Hz keeps 4,000 buckets instead of 180
-zig-zags. A series already sampled no faster than its bucket is left alone.
-Boolean states are reduced to their change points, which is exact. Shorter
-series are logged unchanged. The property ``toolkit/rerun_decimation`` says
-what was done.
+Aggregation. The viewer reduces the samples that fall on one pixel column; its default
+averages them, which draws a step (the no-sun flag, chi-square bounds that change with
+the dof) at levels that are not in the data. Steps and shades are therefore drawn with
+aggregation off (they have few rows: their change points), and lines with min/max
+aggregation, the same envelope the file's own decimation keeps.
 
-Determinism. The recording id is derived from the inputs (a hash of the
-products), no wall-clock start time is sent, so the same products give the same
-data. Rerun's row and chunk ids and the blueprint's ids are time-based / random
-inside the SDK, so the bytes of two files differ even when their content does
-not.
+Size. :func:`write_replay_rrd` keeps the file within a byte budget for any duration by
+choosing one min/max time bucket for the recording (:mod:`toolkit.viz.decimation`);
+the bucket is stated in the view titles and in the ``toolkit`` recording properties.
+``window_s`` writes only an interval, at full resolution when it fits the budget.
+
+Determinism. The recording id is derived from the inputs (a hash of the products), no
+wall-clock start time is sent, so the same products give the same data. Rerun's row
+and chunk ids and the blueprint's ids are time-based / random inside the SDK, so the
+bytes of two files differ even when their content does not.
 """
 
 from __future__ import annotations
@@ -38,206 +33,51 @@ from __future__ import annotations
 import hashlib
 import uuid
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-import numba
 import numpy as np
 import rerun as rr
 
 from toolkit import DEG, HOUR, NS_PER_S, __version__
-from toolkit.viz.blueprint import AXES, build_blueprint
-from toolkit.viz.products import FilterProducts, ReplayProducts
-from toolkit.viz.rrd_file import rrd_recording
+from toolkit.atomic import atomic_path
+from toolkit.errors import ConfigError
+from toolkit.viz import style as S
+from toolkit.viz.blueprint import AXES, MAGNIFY, Layout, build_blueprint, window_words
+from toolkit.viz.decimation import (
+    DEFAULT_BUDGET_BYTES,
+    LADDER_STEPS,
+    Resolution,
+    choose_bucket,
+    median_dt_ns,
+    resolution_at,
+    step_rows,
+)
+from toolkit.viz.products import FilterProducts, ReplayProducts, crop
+from toolkit.viz.rrd_file import rrd_stream
+from toolkit.viz.series import (
+    Derived,
+    calibration_display,
+    derive,
+    euler_to_q_BL,
+    intervals_ns,
+    magnified_q_BL,
+    unwrapped_deg,
+)
+from toolkit.viz.style import filter_color
 
-#: series longer than this are candidates for min/max decimation
-DECIMATE_ABOVE_ROWS: int = 20_000
-#: longest bucket of the min/max decimation (s): 1 Hz on the screen is plenty for a day
-DECIMATION_BUCKET_S: float = 1.0
-#: a decimated series keeps at least this many buckets (at most 2x rows): a short, fast
-#: run gets buckets shorter than DECIMATION_BUCKET_S (more than a screen has pixels;
-#: must be <= DECIMATE_ABOVE_ROWS / 2)
-DECIMATION_TARGET_BUCKETS: int = 4_000
-#: the 3D attitude view is sampled at most this often (s); attitude is smooth
-TRANSFORM_STEP_S: float = 1.0
 #: one deg/h in rad/s (gyro biases are read in deg/h)
 DEG_PER_H: float = DEG / HOUR
-
-#: filter colours (RGB); a filter not listed gets the next of FALLBACK_COLORS
-FILTER_COLORS: dict[str, tuple[int, int, int]] = {
-    "sskf": (31, 119, 180),  # blue
-    "ekf": (230, 85, 13),  # orange
-}
-FALLBACK_COLORS: tuple[tuple[int, int, int], ...] = ((44, 160, 44), (148, 103, 189), (140, 86, 75))
-#: roll/x red, pitch/y green, yaw/z blue (the usual axis colours)
-AXIS_COLORS: tuple[tuple[int, int, int], ...] = ((214, 39, 40), (44, 160, 44), (31, 119, 180))
-#: alpha of the translucent sigma band
-BAND_ALPHA: int = 110
-#: colour of chi-square bounds and analytic bounds
-BOUND_COLOR: tuple[int, int, int] = (90, 90, 90)
-REJECTED_COLOR: tuple[int, int, int] = (200, 0, 0)
-
 TIMELINE = "sim_time"
 
-
-# ----------------------------------------------------------------------------- decimation
-
-
-@numba.njit(cache=True)
-def _minmax_indices_1d(t_ns, y, bucket_ns):  # pragma: no cover - compiled; .py_func is tested
-    """Indices of the min and max finite sample of ``y`` per time bucket, ascending.
-
-    t_ns (N,) int64 ascending, y (N,) float64, bucket_ns > 0. A bucket holding
-    only NaN keeps its first sample so that gaps stay gaps.
-    """
-    n = t_ns.shape[0]
-    out = np.empty(2 * n, np.int64)
-    k = 0
-    if n == 0:
-        return out[:0]
-    t0 = t_ns[0]
-    i = 0
-    while i < n:
-        b = (t_ns[i] - t0) // bucket_ns
-        first = i
-        imin = -1
-        imax = -1
-        while i < n and (t_ns[i] - t0) // bucket_ns == b:
-            v = y[i]
-            if v == v:  # not NaN
-                if imin < 0 or v < y[imin]:
-                    imin = i
-                if imax < 0 or v > y[imax]:
-                    imax = i
-            i += 1
-        if imin < 0:
-            out[k] = first
-            k += 1
-        elif imin == imax:
-            out[k] = imin
-            k += 1
-        elif imin < imax:
-            out[k] = imin
-            out[k + 1] = imax
-            k += 2
-        else:
-            out[k] = imax
-            out[k + 1] = imin
-            k += 2
-    return out[:k]
-
-
-def unwrapped_deg(angles_rad: np.ndarray) -> np.ndarray:
-    """Euler angles (N, 3) rad -> deg, each column unwrapped across the +-180 deg cut.
-
-    A body turning through the cut (bench data, large attitudes) would otherwise
-    draw full-height vertical lines; small angles are unchanged. NaN rows stay
-    NaN and do not break the unwrapping of the rows around them.
-    """
-    a = np.array(angles_rad, dtype=np.float64, copy=True)
-    for j in range(a.shape[1]):
-        ok = np.isfinite(a[:, j])
-        if ok.sum() > 1:
-            a[ok, j] = np.unwrap(a[ok, j])
-    return a / DEG
-
-
-def minmax_indices(t_ns: np.ndarray, values: np.ndarray, bucket_ns: int) -> np.ndarray:
-    """Rows to keep so that each bucket's min and max of every column survive.
-
-    t_ns (N,) int64 ascending; values (N,) or (N, k) float; returns sorted unique
-    int64 row indices (the union over columns).
-    """
-    t_ns = np.ascontiguousarray(t_ns, np.int64)
-    v = np.asarray(values, np.float64)
-    if v.ndim == 1:
-        return _minmax_indices_1d(t_ns, np.ascontiguousarray(v), int(bucket_ns))
-    keep = np.zeros(len(t_ns), bool)  # union over columns; a mask is O(N), np.unique sorts
-    for j in range(v.shape[1]):
-        keep[_minmax_indices_1d(t_ns, np.ascontiguousarray(v[:, j]), int(bucket_ns))] = True
-    return np.flatnonzero(keep)
-
-
-def change_point_indices(state: np.ndarray) -> np.ndarray:
-    """Rows where a piecewise-constant state changes, plus the first and last row (exact for steps)."""
-    s = np.asarray(state)
-    if len(s) == 0:
-        return np.zeros(0, np.int64)
-    change = np.flatnonzero(s[1:] != s[:-1]) + 1
-    return np.unique(np.concatenate([[0], change, [len(s) - 1]])).astype(np.int64)
-
-
-def step_rows(state: np.ndarray) -> np.ndarray:
-    """Change points plus the last row of every constant segment (sorted, unique).
-
-    The change points alone are exact under step interpolation, but the viewer
-    averages the samples that share a pixel: a one-sample dip (a rejected
-    measurement) averaged with its recovery would be held at the average until the
-    next change. The segment ends pin every level back at its own value.
-    """
-    cp = change_point_indices(state)
-    return np.unique(np.concatenate([cp, cp[1:] - 1])).astype(np.int64)
-
-
-class _Decimator:
-    """Decides per series whether to decimate, and remembers what it did (for the properties)."""
-
-    def __init__(
-        self,
-        bucket_s: float = DECIMATION_BUCKET_S,
-        above_rows: int = DECIMATE_ABOVE_ROWS,
-        target_buckets: int = DECIMATION_TARGET_BUCKETS,
-    ):
-        self.bucket_ns = int(round(bucket_s * NS_PER_S))
-        self.above_rows = above_rows
-        self.target_buckets = target_buckets
-        self.decimated: list[str] = []
-        self.buckets_ns: list[int] = []
-
-    def bucket_for(self, t_ns: np.ndarray) -> int:
-        """Bucket (ns) for a series spanning t_ns: DECIMATION_BUCKET_S, or shorter for a short run."""
-        span = int(t_ns[-1]) - int(t_ns[0])
-        return max(1, min(self.bucket_ns, span // self.target_buckets))
-
-    def needed(self, t_ns: np.ndarray) -> bool:
-        n = len(t_ns)
-        if n <= self.above_rows:
-            return False
-        span = int(t_ns[-1]) - int(t_ns[0])
-        return span / (n - 1) < self.bucket_for(t_ns)
-
-    def rows(self, path: str, t_ns: np.ndarray, values: np.ndarray) -> np.ndarray | slice:
-        """Rows of (t_ns, values) to log at ``path``."""
-        if not self.needed(t_ns):
-            return slice(None)
-        bucket = self.bucket_for(t_ns)
-        self.decimated.append(path)
-        self.buckets_ns.append(bucket)
-        return minmax_indices(t_ns, values, bucket)
-
-    def describe(self) -> str:
-        """One line for the ``rerun_decimation`` property."""
-        if not self.decimated:
-            return "none (every sample logged)"
-        lo, hi = min(self.buckets_ns) / NS_PER_S, max(self.buckets_ns) / NS_PER_S
-        size = f"{hi:.4g} s" if lo == hi else f"{lo:.4g}-{hi:.4g} s"
-        return (
-            f"{len(self.decimated)} series longer than {self.above_rows} rows reduced to "
-            f"min/max per {size} bucket (envelopes exact); others unchanged"
-        )
-
-
-# ----------------------------------------------------------------------------- helpers
-
-
-def filter_color(name: str, index: int) -> tuple[int, int, int]:
-    """The RGB colour a filter is drawn in (also used by the blueprint and the browser test)."""
-    if name in FILTER_COLORS:
-        return FILTER_COLORS[name]
-    return FALLBACK_COLORS[index % len(FALLBACK_COLORS)]
-
-
-def _lighter(rgb: Sequence[int], f: float = 0.45) -> tuple[int, int, int]:
-    return tuple(int(round(c + (255 - c) * f)) for c in rgb)  # type: ignore[return-value]
+__all__ = [
+    "DEFAULT_BUDGET_BYTES",
+    "filter_color",
+    "recording_id_for",
+    "unwrapped_deg",
+    "write_replay_rrd",
+]
 
 
 def _time(t_ns: np.ndarray) -> list[rr.TimeColumn]:
@@ -260,47 +100,98 @@ def recording_id_for(products: ReplayProducts) -> str:
     return str(uuid.UUID(bytes=h.digest(), version=4))
 
 
-class _Writer:
-    """Logs one ReplayProducts into one RecordingStream."""
+# ----------------------------------------------------------------------------- series
 
-    def __init__(self, rec: rr.RecordingStream, products: ReplayProducts):
-        self.rec = rec
+
+@dataclass(frozen=True, slots=True)
+class _Series:
+    """One entity's time series: rows chosen by ``mode`` (see toolkit.viz.decimation)."""
+
+    path: str
+    t_ns: np.ndarray
+    kind: str  # "scalars" | "band" | "transform" | "arrows"
+    mode: str
+    style: Any
+    data: tuple[np.ndarray, ...]
+
+    def values_per_row(self) -> int:
+        if self.kind == "scalars":
+            v = self.data[0]
+            return 1 if v.ndim == 1 else v.shape[1]
+        return {"band": 2, "transform": 4, "arrows": 3}[self.kind]
+
+    def key(self) -> np.ndarray:
+        """The values whose min and max per bucket must survive."""
+        if self.kind == "band":
+            c, s = self.data
+            return s if not np.any(c) else np.stack([c, s], axis=1)
+        return self.data[0]
+
+    def columns(self, rows: np.ndarray | slice) -> Any:
+        if self.kind == "scalars":
+            return rr.Scalars.columns(scalars=self.data[0][rows])
+        if self.kind == "band":
+            c, s = self.data
+            return rr.Measurements.columns(values=c[rows], variances=s[rows] ** 2)
+        if self.kind == "transform":
+            return rr.Transform3D.columns(quaternion=self.data[0][rows])
+        vec, present = self.data[0][rows], self.data[1][rows]
+        return rr.Arrows3D.columns(vectors=vec[present]).partition(present.astype(np.int64))
+
+
+def _lines_style(
+    names: str | Sequence[str],
+    colors: Any,
+    k: int,
+    *,
+    width: float = 1.5,
+    step: bool = False,
+) -> rr.SeriesLines:
+    return rr.SeriesLines(
+        names=names,
+        colors=colors,
+        widths=[width] * k,
+        interpolation_mode="StepAfter" if step else None,
+        # a step has few rows (its change points): every one drawn; a line keeps its
+        # per-pixel envelope, as the min/max decimation does
+        aggregation_policy="Off" if step else "MinMax",
+    )
+
+
+class _Collect:
+    """Every series of a replay (products + derived), before the resolution is chosen."""
+
+    def __init__(self, products: ReplayProducts, derived: Derived):
         self.p = products
-        self.dec = _Decimator()
+        self.d = derived
+        self.out: list[_Series] = []
+        self.static: list[tuple[str, Any]] = []
 
     # -- primitives ---------------------------------------------------------------------
 
     def lines(
         self,
         path: str,
-        t_ns: np.ndarray,
-        values: np.ndarray,
+        t_ns: np.ndarray | None,
+        values: np.ndarray | None,
         *,
         names: str | Sequence[str],
-        colors: Sequence[int] | Sequence[Sequence[int]],
+        colors: Any,
         width: float = 1.5,
         step: bool = False,
-        decimate: bool = True,
+        mode: str = "minmax",
     ) -> None:
-        """Scalars (N,) or (N, k) at ``path`` as lines, styled statically."""
-        values = np.asarray(values, np.float64)
-        if len(t_ns) == 0:
+        """Scalars (N,) or (N, k) at ``path`` drawn as lines (step: change points, exact)."""
+        if t_ns is None or values is None or len(t_ns) == 0:
             return
-        rows = self.dec.rows(path, t_ns, values) if decimate else slice(None)
-        k = 1 if values.ndim == 1 else values.shape[1]
-        self.rec.log(
-            path,
-            rr.SeriesLines(
-                names=names,
-                colors=colors,
-                widths=[width] * k,
-                interpolation_mode="StepAfter" if step else None,
-            ),
-            static=True,
-        )
-        self.rec.send_columns(
-            path, indexes=_time(t_ns[rows]), columns=rr.Scalars.columns(scalars=values[rows])
-        )
+        t = np.asarray(t_ns, np.int64)
+        v = np.asarray(values, np.float64)
+        k = 1 if v.ndim == 1 else v.shape[1]
+        if step:
+            rows = step_rows(v)
+            t, v, mode = t[rows], v[rows], "step"
+        style = _lines_style(names, colors, k, width=width, step=step)
+        self.out.append(_Series(path, t, "scalars", mode, style, (v,)))
 
     def points(
         self,
@@ -308,70 +199,64 @@ class _Writer:
         t_ns: np.ndarray,
         values: np.ndarray,
         *,
-        names: str | Sequence[str],
-        colors: Sequence[int] | Sequence[Sequence[int]],
-        size: float = 2.0,
-        decimate: bool = True,
+        names: str,
+        color: Sequence[int],
+        size: float = 1.5,
+        mode: str = "dots",
     ) -> None:
-        """Scalars (N,) at ``path`` as markers (sparse or noisy samples)."""
-        values = np.asarray(values, np.float64)
-        if len(t_ns) == 0:
+        """Scalars (N,) at ``path`` drawn as translucent dots (bucketed: min/max per dot bucket)."""
+        v = np.asarray(values, np.float64)
+        ok = np.isfinite(v)
+        if not ok.any():
             return
-        rows = self.dec.rows(path, t_ns, values) if decimate else slice(None)
-        self.rec.log(
-            path,
-            rr.SeriesPoints(names=names, colors=colors, marker_sizes=size, markers="circle"),
-            static=True,
+        style = rr.SeriesPoints(
+            names=names, colors=[(*color[:3], S.DOT_ALPHA)], marker_sizes=size, markers="circle"
         )
-        self.rec.send_columns(
-            path, indexes=_time(t_ns[rows]), columns=rr.Scalars.columns(scalars=values[rows])
+        self.out.append(
+            _Series(path, np.asarray(t_ns, np.int64)[ok], "scalars", mode, style, (v[ok],))
         )
 
-    def sigma(
+    def band(
         self,
-        base: str,
+        path: str,
         t_ns: np.ndarray,
         sigma: np.ndarray,
         *,
-        unit: str,
-        label: str,
+        name: str,
         rgb: Sequence[int],
+        center: np.ndarray | None = None,
     ) -> None:
-        """The ±1σ envelope of one axis: a translucent band and two fallback lines.
-
-        ``{base}/sigma_band_{unit}``: Measurements(values 0, variances sigma^2);
-        ``{base}/sigma_{unit}``: two series +sigma and -sigma.
-        """
-        sigma = np.asarray(sigma, np.float64)
-        ok = np.isfinite(sigma)
-        t, s = t_ns[ok], sigma[ok]
-        if len(t) == 0:
+        """A translucent ±sigma band around ``center`` (0 when None): Measurements."""
+        s = np.asarray(sigma, np.float64)
+        c = np.zeros_like(s) if center is None else np.asarray(center, np.float64)
+        ok = np.isfinite(s) & np.isfinite(c)
+        if not ok.any():
             return
-        band = f"{base}/sigma_band_{unit}"
-        rows = self.dec.rows(band, t, s)
-        t, s = t[rows], s[rows]
-        self.rec.log(
-            band,
-            rr.Measurements.from_fields(
-                names=[f"{label} ±1σ band"],
-                colors=[(*rgb, BAND_ALPHA)],
-                widths=[0.5],
-            ),
-            static=True,
+        style = rr.Measurements.from_fields(
+            names=[name], colors=[(*rgb[:3], S.BAND_ALPHA)], widths=[0.5]
         )
-        self.rec.send_columns(
-            band,
-            indexes=_time(t),
-            columns=rr.Measurements.columns(values=np.zeros_like(s), variances=s * s),
+        self.out.append(
+            _Series(path, np.asarray(t_ns, np.int64)[ok], "band", "minmax", style, (c[ok], s[ok]))
         )
+
+    def sigma(
+        self, base: str, t_ns: np.ndarray, sigma: np.ndarray, *, unit: str, label: str, rgb
+    ) -> None:
+        """``{base}/sigma_band_{unit}`` (the band) and ``{base}/sigma_{unit}`` (±σ lines)."""
+        s = np.asarray(sigma, np.float64)
+        ok = np.isfinite(s)
+        if not ok.any():
+            return
+        t, s = np.asarray(t_ns, np.int64)[ok], s[ok]
+        self.band(f"{base}/sigma_band_{unit}", t, s, name=f"{label} ±1σ", rgb=rgb)
+        light = S.lighter(rgb)
         self.lines(
             f"{base}/sigma_{unit}",
             t,
             np.stack([s, -s], axis=1),
             names=[f"{label} +1σ", f"{label} −1σ"],
-            colors=[_lighter(rgb), _lighter(rgb)],
+            colors=[light, light],
             width=1.0,
-            decimate=False,
         )
 
     def horizontal(
@@ -381,11 +266,11 @@ class _Writer:
         t1: int,
         levels: Sequence[float],
         *,
-        names: Sequence[str],
-        rgb: Sequence[int],
+        names,
+        rgb,
         width: float = 1.0,
     ) -> None:
-        """Constant levels drawn across [t0, t1] (two samples per series)."""
+        """Constant levels across [t0, t1] (two rows per series)."""
         vals = np.tile(np.asarray(levels, np.float64), (2, 1))
         self.lines(
             path,
@@ -394,7 +279,7 @@ class _Writer:
             names=list(names),
             colors=[tuple(rgb)] * len(levels),
             width=width,
-            decimate=False,
+            mode="full",
         )
 
     # -- groups -------------------------------------------------------------------------
@@ -402,7 +287,9 @@ class _Writer:
     def filter(self, f: FilterProducts, index: int) -> None:
         rgb = filter_color(f.name, index)
         t = np.asarray(f.t_ns, np.int64)
-        t0, t1 = (int(t[0]), int(t[-1])) if len(t) else (0, 0)
+        if len(t) == 0:
+            return
+        t0, t1 = int(t[0]), int(t[-1])
         for j, axis in enumerate(AXES):
             base = f"/att_error/{axis}/{f.name}"
             if f.err_att_rad is not None:
@@ -412,37 +299,34 @@ class _Writer:
                     f.err_att_rad[:, j] / DEG,
                     names=f"{f.label} {axis} error",
                     colors=rgb,
-                    width=1.2,
+                    width=1.3,
                 )
-            self.sigma(base, t, f.sigma_att_rad[:, j] / DEG, unit="deg", label=f.label, rgb=rgb)
-            if f.analytic_sigma_post_rad is not None and len(t):
-                s = float(f.analytic_sigma_post_rad[j]) / DEG
-                self.horizontal(
-                    f"{base}/analytic_sigma_post_deg",
-                    t0,
-                    t1,
-                    [s, -s],
-                    names=[f"{f.label} analytic ±σ P(+)"] * 2,
-                    rgb=BOUND_COLOR,
-                )
-            if f.analytic_sigma_prior_rad is not None and len(t):
-                s = float(f.analytic_sigma_prior_rad[j]) / DEG
-                self.horizontal(
-                    f"{base}/analytic_sigma_prior_deg",
-                    t0,
-                    t1,
-                    [s, -s],
-                    names=[f"{f.label} analytic ±σ P(−)"] * 2,
-                    rgb=_lighter(BOUND_COLOR, 0.4),
-                )
-
+            s = f.sigma_att_rad[:, j] / DEG
+            self.sigma(base, t, s, unit="deg", label=f.label, rgb=rgb)
+            self.lines(f"/sigma/{axis}/{f.name}/sigma_deg", t, s, names=f"{f.label} 1σ", colors=rgb)
+            for key, arr, color in (
+                ("post", f.analytic_sigma_post_rad, S.BOUND_COLOR),
+                ("prior", f.analytic_sigma_prior_rad, S.PRIOR_COLOR),
+            ):
+                if arr is not None:
+                    sv = float(arr[j]) / DEG
+                    sign = "+" if key == "post" else "−"
+                    self.horizontal(
+                        f"{base}/analytic_sigma_{key}_deg",
+                        t0,
+                        t1,
+                        [sv, -sv],
+                        names=[f"closed-form ±σ({sign})"] * 2,
+                        rgb=color,
+                        width=1.5,
+                    )
             bbase = f"/bias_error/{axis}/{f.name}"
             if f.err_bias_rad_s is not None:
                 self.lines(
                     f"{bbase}/error_deg_per_h",
                     t,
                     f.err_bias_rad_s[:, j] / DEG_PER_H,
-                    names=f"{f.label} {axis} bias error",
+                    names=f"{f.label} bias {'xyz'[j]} error",
                     colors=rgb,
                 )
             self.sigma(
@@ -453,7 +337,13 @@ class _Writer:
                 label=f.label,
                 rgb=rgb,
             )
-
+            self.lines(
+                f"/bias/{axis}/{f.name}/estimate_deg_per_h",
+                t,
+                f.bias_B_rad_s[:, j] / DEG_PER_H,
+                names=f"{f.label} estimate",
+                colors=rgb,
+            )
         if f.err_angle_rad is not None:
             self.lines(
                 f"/att_error/total/{f.name}/angle_deg",
@@ -468,272 +358,630 @@ class _Writer:
                 t,
                 unwrapped_deg(f.est_euler_BL_rad),
                 names=[f"{f.label} {a}" for a in AXES],
-                colors=list(AXIS_COLORS),
+                colors=list(S.AXIS_COLORS),
             )
-        self.lines(
-            f"/estimate/{f.name}/bias_B_deg_per_h",
-            t,
-            f.bias_B_rad_s / DEG_PER_H,
-            names=[f"{f.label} b_{a}" for a in "xyz"],
-            colors=list(AXIS_COLORS),
-        )
-        self.consistency(f, rgb)
+        bd = self.d.filters[f.name].bias_nees
+        if bd is not None:
+            self.lines(
+                f"/bias/consistency/{f.name}/nbe2",
+                bd.t_ns,
+                bd.mean,
+                names=f"{f.label} (e_b/σ_b)²",
+                colors=rgb,
+            )
+        self.consistency(f, index, rgb)
+        self.calibration(f, rgb)
 
-    def consistency(self, f: FilterProducts, rgb: Sequence[int]) -> None:
+    def consistency(self, f: FilterProducts, index: int, rgb) -> None:
         base = f"/consistency/{f.name}"
+        d = self.d.filters[f.name]
         if f.nees is not None and f.nees_t_ns is not None and len(f.nees_t_ns):
             ok = np.isfinite(f.nees)
-            tn = np.asarray(f.nees_t_ns, np.int64)
             self.lines(
                 f"{base}/nees",
-                tn[ok],
+                np.asarray(f.nees_t_ns, np.int64)[ok],
                 f.nees[ok],
                 names=f"{f.label} NEES (dof {f.nees_dof})",
                 colors=rgb,
             )
-            if f.nees_bounds is not None:
-                # the bounds depend on the dof only, not the filter: one neutral legend entry
-                self.horizontal(
-                    f"{base}/nees_bounds",
-                    int(tn[0]),
-                    int(tn[-1]),
-                    list(f.nees_bounds),
-                    names=[f"NEES 95 % χ² bounds (dof {f.nees_dof})"] * 2,
-                    rgb=BOUND_COLOR,
-                    width=1.5,
+        if d.nees is not None and len(d.nees.mean):
+            self.lines(
+                f"{base}/nees_mean",
+                d.nees.t_ns,
+                d.nees.mean,
+                names=f"{f.label} NEES moving mean",
+                colors=rgb,
+                width=1.8,
+            )
+            if not any(s.path == "/consistency/nees_mean_bounds" for s in self.out):
+                self.lines(
+                    "/consistency/nees_mean_bounds",
+                    d.nees.t_ns,
+                    np.stack([d.nees.lo, d.nees.hi], axis=1),
+                    names=["95 % bounds of the mean"] * 2,
+                    colors=[S.BOUND_COLOR] * 2,
                 )
         tm = np.asarray(f.nis_t_ns, np.int64)
-        ok = np.isfinite(f.nis) & (np.asarray(f.nis_dof) > 0)
-        if ok.any():
-            self.points(
-                f"{base}/nis", tm[ok], f.nis[ok], names=f"{f.label} NIS", colors=rgb, size=1.0
-            )
+        used = np.isfinite(f.nis) & (np.asarray(f.nis_dof) > 0)
+        if used.any():
+            self.points(f"{base}/nis", tm[used], f.nis[used], names=f"{f.label} NIS", color=rgb)
             if f.nis_bounds:
-                dof = np.asarray(f.nis_dof)[ok]
-                lo = np.array([f.nis_bounds.get(int(d), (np.nan, np.nan))[0] for d in dof])
-                hi = np.array([f.nis_bounds.get(int(d), (np.nan, np.nan))[1] for d in dof])
-                both = np.stack([lo, hi], axis=1)
-                # bounds are piecewise constant (they change with the dof in eclipse): change points are exact
-                rows = step_rows(dof)
+                dof = np.asarray(f.nis_dof)[used]
+                lo = np.array([f.nis_bounds.get(int(k), (np.nan, np.nan))[0] for k in dof])
+                hi = np.array([f.nis_bounds.get(int(k), (np.nan, np.nan))[1] for k in dof])
+                # piecewise constant (the dof changes in eclipse): change points, drawn exactly
                 self.lines(
                     f"{base}/nis_bounds",
-                    tm[ok][rows],
-                    both[rows],
-                    names=[f"{f.label} NIS 95 % χ² bounds"] * 2,
-                    colors=[rgb] * 2,
+                    tm[used],
+                    np.stack([lo, hi], axis=1),
+                    names=["95 % χ² bounds per correction"] * 2,
+                    colors=[S.BOUND_COLOR] * 2,
                     width=1.5,
                     step=True,
-                    decimate=False,
                 )
+        if len(d.nis.mean):
+            self.lines(
+                f"{base}/nis_mean",
+                d.nis.t_ns,
+                d.nis.mean,
+                names=f"{f.label} NIS moving mean",
+                colors=rgb,
+                width=1.8,
+            )
+            self.lines(
+                f"{base}/nis_mean_bounds",
+                d.nis.t_ns,
+                np.stack([d.nis.lo, d.nis.hi], axis=1),
+                names=["95 % χ² bounds of the mean"] * 2,
+                colors=[S.BOUND_COLOR] * 2,
+            )
         for j, axis in enumerate(AXES):
+            w = d.innov[j]
+            if w is not None and len(w.mean):
+                self.lines(
+                    f"/consistency/{axis}/{f.name}/innov_rms",
+                    w.t_ns,
+                    np.sqrt(w.mean),
+                    names=f"{f.label} RMS(r/σ)",
+                    colors=rgb,
+                )
+                if not any(s.path == f"/consistency/{axis}/innov_rms_bounds" for s in self.out):
+                    self.lines(
+                        f"/consistency/{axis}/innov_rms_bounds",
+                        w.t_ns,
+                        np.sqrt(np.stack([w.lo, w.hi], axis=1)),
+                        names=["95 % bounds"] * 2,
+                        colors=[S.BOUND_COLOR] * 2,
+                    )
             ibase = f"/innovation/{axis}/{f.name}"
             r = f.innovation_rad[:, j] / DEG
-            used = np.isfinite(r)
-            if not used.any():
+            ok = np.isfinite(r)
+            if not ok.any():
                 continue
             self.points(
                 f"{ibase}/residual_deg",
-                tm[used],
-                r[used],
-                names=f"{f.label} {axis} residual",
-                colors=rgb,
+                tm[ok],
+                r[ok],
+                names=f"{f.label} {axis} innovation",
+                color=rgb,
             )
             self.sigma(
                 ibase,
-                tm[used],
-                f.innovation_sigma_rad[used, j] / DEG,
+                tm[ok],
+                f.innovation_sigma_rad[ok, j] / DEG,
                 unit="deg",
                 label=f.label,
                 rgb=rgb,
             )
-            rej = used & f.rejected[:, j]
+            rej = ok & f.rejected[:, j]
             if rej.any():
                 self.points(
                     f"{ibase}/rejected_deg",
                     tm[rej],
                     r[rej],
                     names=f"{f.label} {axis} rejected",
-                    colors=REJECTED_COLOR,
+                    color=S.REJECTED_COLOR,
                     size=4.0,
-                    decimate=False,
+                    mode="full",
+                )
+
+    def calibration(self, f: FilterProducts, rgb) -> None:
+        if f.calibration is None or f.calibration_t_ns is None:
+            return
+        tc = np.asarray(f.calibration_t_ns, np.int64)
+        for k, state in enumerate(f.calibration_names):
+            nm, unit, scale, _ = calibration_display(state)
+            est = f.calibration[:, k] * scale
+            self.band(
+                f"/calibration/{nm}/{f.name}/band_{unit}",
+                tc,
+                f.calibration_sigma[:, k] * scale,
+                name=f"{f.label} ±1σ",
+                rgb=rgb,
+                center=est,
+            )
+            self.lines(
+                f"/calibration/{nm}/{f.name}/estimate_{unit}",
+                tc,
+                est,
+                names=f"{f.label} estimate",
+                colors=rgb,
+            )
+
+    def references(self) -> None:
+        """Lines shared by the filters: closed forms, true bias and calibration, expectations."""
+        p = self.p
+        span = p.time_span_ns()
+        if span is None:
+            return
+        t0, t1 = span
+        cf = p.closed_form()
+        if cf is not None:
+            for j, axis in enumerate(AXES):
+                self.horizontal(
+                    f"/sigma/{axis}/closed_form_post_deg",
+                    t0,
+                    t1,
+                    [cf[0][j] / DEG],
+                    names=["closed-form σ(+)"],
+                    rgb=S.BOUND_COLOR,
+                    width=2.0,
+                )
+                self.horizontal(
+                    f"/sigma/{axis}/closed_form_prior_deg",
+                    t0,
+                    t1,
+                    [cf[1][j] / DEG],
+                    names=["closed-form σ(−)"],
+                    rgb=S.PRIOR_COLOR,
+                    width=2.0,
+                )
+        if p.true_bias_B_rad_s is not None and p.truth_t_ns is not None:
+            for j, axis in enumerate(AXES):
+                self.lines(
+                    f"/bias/{axis}/true_deg_per_h",
+                    p.truth_t_ns,
+                    p.true_bias_B_rad_s[:, j] / DEG_PER_H,
+                    names="true bias",
+                    colors=S.TRUTH_COLOR,
+                    width=2.0,
+                )
+        if any(d.bias_nees is not None for d in self.d.filters.values()):
+            self.horizontal(
+                "/bias/consistency/expected",
+                t0,
+                t1,
+                [1.0],
+                names=["expected (consistent)"],
+                rgb=S.TRUTH_COLOR,
+            )
+        cal = next((f for f in p.filters if f.calibration is not None), None)
+        if cal is not None and p.true_calibration is not None:
+            for k, state in enumerate(cal.calibration_names):
+                nm, unit, scale, _ = calibration_display(state)
+                self.horizontal(
+                    f"/calibration/{nm}/true_{unit}",
+                    t0,
+                    t1,
+                    [float(p.true_calibration[k]) * scale],
+                    names=["truth"],
+                    rgb=S.TRUTH_COLOR,
+                    width=2.0,
                 )
 
     def sensors(self) -> None:
         p = self.p
         if p.meas_error_rad is not None and p.meas_t_ns is not None:
-            tm = np.asarray(p.meas_t_ns, np.int64)
             for j, axis in enumerate(AXES):
-                e = p.meas_error_rad[:, j] / DEG
-                ok = np.isfinite(e)
                 self.points(
                     f"/sensors/meas_error/{axis}_deg",
-                    tm[ok],
-                    e[ok],
+                    p.meas_t_ns,
+                    p.meas_error_rad[:, j] / DEG,
                     names=f"{axis} sensor − truth",
-                    colors=AXIS_COLORS[j],
-                    size=1.5,
+                    color=S.AXIS_COLORS[j],
                 )
         if p.eclipse is not None and p.truth_t_ns is not None:
-            rows = step_rows(p.eclipse)
             self.lines(
                 "/sensors/eclipse",
-                np.asarray(p.truth_t_ns, np.int64)[rows],
-                np.asarray(p.eclipse, np.float64)[rows],
+                p.truth_t_ns,
+                np.asarray(p.eclipse, np.float64),
                 names="no sun: eclipse or outage (1)",
                 colors=(60, 60, 60),
                 step=True,
-                decimate=False,
             )
 
     def control(self) -> None:
         p = self.p
+        ax = list(S.AXIS_COLORS)
         if p.control_t_ns is not None:
-            tc = np.asarray(p.control_t_ns, np.int64)
             if p.torque_B_Nm is not None:
                 self.lines(
-                    "/control/torque_B_Nm",
-                    tc,
-                    p.torque_B_Nm,
-                    names=[f"torque {a}" for a in "xyz"],
-                    colors=list(AXIS_COLORS),
+                    "/control/torque_B_uNm",
+                    p.control_t_ns,
+                    p.torque_B_Nm * 1e6,
+                    names=[f"torque {a} (µN m)" for a in "xyz"],
+                    colors=ax,
                 )
             if p.wheel_momentum_B_Nms is not None:
                 self.lines(
-                    "/control/wheel_momentum_B_Nms",
-                    tc,
-                    p.wheel_momentum_B_Nms,
-                    names=[f"wheel h {a}" for a in "xyz"],
-                    colors=list(AXIS_COLORS),
+                    "/control/wheel_momentum_B_mNms",
+                    p.control_t_ns,
+                    p.wheel_momentum_B_Nms * 1e3,
+                    names=[f"wheel h {a} (mN m s)" for a in "xyz"],
+                    colors=ax,
                 )
         if p.truth_t_ns is None:
             return
-        tt = np.asarray(p.truth_t_ns, np.int64)
+        tt = p.truth_t_ns
         if p.pointing_error_rad is not None:
             self.lines(
                 "/control/pointing_error_deg",
                 tt,
                 unwrapped_deg(p.pointing_error_rad),
-                names=[f"pointing {a}" for a in AXES],
-                colors=list(AXIS_COLORS),
+                names=[f"{a} (deg)" for a in AXES],
+                colors=ax,
             )
-        if p.h_total_I is not None:
+        if p.h_total_I is not None and np.any(p.h_total_I):
             self.lines(
                 "/control/h_total_I_Nms",
                 tt,
                 p.h_total_I,
-                names=[f"H_I {a}" for a in "xyz"],
-                colors=list(AXIS_COLORS),
+                names=[f"H_I {a} (N m s)" for a in "xyz"],
+                colors=ax,
             )
-        if p.h_total_rel_change is not None:
-            self.lines(
-                "/control/h_total_rel_change",
-                tt,
-                p.h_total_rel_change,
-                names="|H(t) − H(0)| / |H(0)|",
-                colors=(60, 60, 60),
-            )
+            if p.h_total_rel_change is not None:
+                rel = np.asarray(p.h_total_rel_change, np.float64)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    lg = np.where(rel > 0, np.log10(rel), np.nan)
+                ok = np.isfinite(lg)
+                self.lines(
+                    "/control/h_total_rel_change_log10",
+                    tt[ok],
+                    lg[ok],
+                    names="log₁₀ |ΔH|/|H|",
+                    colors=(60, 60, 60),
+                )
 
     def world(self) -> None:
-        """3D: LVLH axes at the origin, the true body axes rotating in it (Transform3D)."""
+        """3D: reference axes, the true body and the estimates turning in them, sun, nadir, Earth."""
         p = self.p
         eye = np.eye(3)
-        self.rec.log("/world", rr.ViewCoordinates.FRD, static=True)  # LVLH: x along track, z nadir
-        frame = p.reference_frame
-        sub = "L" if p.is_lvlh else frame
+        self.static.append(("/world", rr.ViewCoordinates.FRD))  # LVLH: x along track, z nadir
+        sub = "L" if p.is_lvlh else p.reference_frame
         what = ("velocity", "−orbit normal", "nadir") if p.is_lvlh else ("", "", "")
-        # twice the body axes' length: their labels (drawn mid-arrow) then do not sit on the
-        # body axes' labels while the attitude error is a fraction of a degree
-        self.rec.log(
-            "/world/lvlh_axes",
-            rr.Arrows3D(
-                vectors=eye * 2.0,
-                colors=[_lighter(c, 0.5) for c in AXIS_COLORS],
-                labels=[
-                    f"{a}_{sub} ({w})" if w else f"{a}_{sub}"
-                    for a, w in zip("xyz", what, strict=True)
-                ],
-                radii=0.015,
-            ),
-            static=True,
-        )
-        if p.truth_q_BL is None or p.truth_t_ns is None or len(p.truth_t_ns) == 0:
-            return
-        tt = np.asarray(p.truth_t_ns, np.int64)
-        step_ns = int(TRANSFORM_STEP_S * NS_PER_S)
-        # attitude is smooth: a 1 s grid is enough for the 3D view (keep the last sample)
-        grid = np.searchsorted(tt, np.arange(int(tt[0]), int(tt[-1]) + 1, step_ns))
-        rows = np.unique(np.concatenate([grid[grid < len(tt)], [len(tt) - 1]]))
-        # q_BL is passive (maps L components to B); Rerun wants the child (B) -> parent (L)
-        # transform, v_L = C_LB v_B = R(q_BL).as_matrix() v_B, i.e. the same xyzw quaternion
-        self.rec.send_columns(
-            "/world/body",
-            indexes=_time(tt[rows]),
-            columns=rr.Transform3D.columns(quaternion=np.asarray(p.truth_q_BL)[rows]),
-        )
-        self.rec.log(
-            "/world/body/axes",
-            rr.Arrows3D(
-                vectors=eye, colors=list(AXIS_COLORS), labels=["x_B", "y_B", "z_B"], radii=0.025
-            ),
-            static=True,
-        )
-        self.rec.log(
-            "/world/body/bus",
-            rr.Boxes3D(
-                half_sizes=[[0.2, 0.15, 0.12]], colors=[(150, 150, 165, 110)], fill_mode="solid"
-            ),
-            static=True,
-        )
-
-    def texts(self) -> None:
-        p = self.p
-        if p.summary_table:
-            self.rec.log(
-                "/summary",
-                rr.TextDocument(p.summary_table, media_type=rr.MediaType.MARKDOWN),
-                static=True,
-            )
-        if p.scenario_toml:
-            self.rec.log(
-                "/scenario",
-                rr.TextDocument(
-                    f"```toml\n{p.scenario_toml}\n```", media_type=rr.MediaType.MARKDOWN
+        self.static.append(
+            (
+                "/world/lvlh_axes",
+                rr.Arrows3D(
+                    vectors=eye * 1.7, colors=[(150, 150, 150)] * 3, radii=0.008, show_labels=False
                 ),
-                static=True,
             )
-
-    def properties(self) -> None:
-        p = self.p
-        self.rec.send_recording_name(p.recording)
-        props = {str(k): str(v) for k, v in sorted(p.properties.items())}
-        props.setdefault("toolkit_version", __version__)
-        props["truth_present"] = str(p.has_truth).lower()
-        props["filters"] = ", ".join(f"{f.name} ({f.label})" for f in p.filters)
-        if p.steady_state_window_s is not None:
-            props["steady_state_window_s"] = (
-                f"{p.steady_state_window_s[0]:g} .. {p.steady_state_window_s[1]:g}"
+        )
+        self.static.append(
+            (
+                "/world/lvlh_labels",
+                rr.Points3D(
+                    positions=eye * 1.85,
+                    radii=0.001,
+                    colors=[(120, 120, 120)] * 3,
+                    labels=[f"{a}_{sub} {w}".strip() for a, w in zip("xyz", what, strict=True)],
+                ),
             )
-        props["display_units"] = "angles in deg, gyro bias in deg/h, torque N m, momentum N m s"
-        props["rerun_decimation"] = self.dec.describe()
-        self.rec.send_property("toolkit", rr.AnyValues(**props))
+        )
+        if p.is_lvlh:
+            self.static.append(
+                (
+                    "/world/earth",
+                    rr.Ellipsoids3D(
+                        centers=[[0.0, 0.0, 9.0]],
+                        half_sizes=[[6.5, 6.5, 6.5]],
+                        colors=[S.EARTH_RGBA],
+                        fill_mode="solid",
+                        labels=["Earth (not to scale)"],
+                        show_labels=False,
+                    ),
+                )
+            )
+            self.static.append(
+                (
+                    "/world/nadir",
+                    rr.Arrows3D(
+                        vectors=[[0.0, 0.0, 2.4]],
+                        colors=[(40, 70, 140)],
+                        radii=0.012,
+                        labels=["nadir"],
+                        show_labels=True,
+                    ),
+                )
+            )
+        span = p.time_span_ns()
+        if span is None:
+            return
+        n_f = [f for f in p.filters if len(f.t_ns)]
+        if p.truth_q_BL is not None and p.truth_t_ns is not None and len(p.truth_t_ns):
+            tt = np.asarray(p.truth_t_ns, np.int64)
+            # q_BL is passive (maps L components to B); Rerun wants the child (B) -> parent (L)
+            # transform, v_L = C_LB v_B = R(q_BL).as_matrix() v_B, i.e. the same xyzw quaternion
+            self.out.append(
+                _Series("/world/body", tt, "transform", "sample", None, (np.asarray(p.truth_q_BL),))
+            )
+            self.static += [
+                (
+                    "/world/body/axes",
+                    rr.Arrows3D(
+                        vectors=eye, colors=list(S.AXIS_COLORS), radii=0.03, show_labels=False
+                    ),
+                ),
+                (
+                    "/world/body/labels",
+                    rr.Points3D(
+                        positions=eye * 1.1,
+                        radii=0.001,
+                        colors=list(S.AXIS_COLORS),
+                        labels=["x_B", "y_B", "z_B"],
+                    ),
+                ),
+                (
+                    "/world/body/bus",
+                    rr.Boxes3D(
+                        half_sizes=[[0.2, 0.15, 0.12]],
+                        colors=[(150, 150, 165, 110)],
+                        fill_mode="solid",
+                    ),
+                ),
+            ]
+        for i, f in enumerate(n_f):
+            rgb = filter_color(f.name, p.filters.index(f))
+            if f.err_att_rad is not None and p.truth_q_BL is not None:
+                idx = np.clip(np.searchsorted(p.truth_t_ns, f.t_ns), 0, len(p.truth_t_ns) - 1)
+                q = magnified_q_BL(np.asarray(p.truth_q_BL)[idx], f.err_att_rad, MAGNIFY)
+                tag = f"{f.label} ×{MAGNIFY:g}"
+            elif f.est_euler_BL_rad is not None:
+                q = euler_to_q_BL(f.est_euler_BL_rad)
+                tag = f"{f.label} estimate"
+            else:
+                continue
+            self.out.append(
+                _Series(f"/world/est_{f.name}", f.t_ns, "transform", "sample", None, (q,))
+            )
+            # the labels stack above the x tip, one per filter, in the filter's colour
+            tip = np.array([[1.35, 0.0, -0.18 * (i + 1)]])
+            self.static += [
+                (
+                    f"/world/est_{f.name}/axes",
+                    rr.Arrows3D(
+                        vectors=eye * 0.95, colors=[rgb] * 3, radii=0.016, show_labels=False
+                    ),
+                ),
+                (
+                    f"/world/est_{f.name}/label",
+                    rr.Points3D(positions=tip, radii=0.001, colors=[rgb], labels=[tag]),
+                ),
+            ]
+        if p.sun_L is not None and p.truth_t_ns is not None:
+            tt = np.asarray(p.truth_t_ns, np.int64)
+            dark = np.zeros(len(tt), bool) if p.eclipse is None else np.asarray(p.eclipse, bool)
+            vec = np.asarray(p.sun_L, np.float64) * 2.2
+            fin = np.all(np.isfinite(vec), axis=1)
+            for path, present, color, label in (
+                ("/world/sun", fin & ~dark, S.SUN_COLOR, "sun"),
+                (
+                    "/world/sun_hidden",
+                    fin & dark,
+                    S.SUN_HIDDEN_COLOR,
+                    "sun hidden: eclipse or outage",
+                ),
+            ):
+                style = rr.Arrows3D.from_fields(
+                    colors=[color], radii=[0.02], labels=[label], show_labels=True
+                )
+                self.out.append(_Series(path, tt, "arrows", "sample", style, (vec, present)))
 
-    def run(self) -> None:
+    def run(self) -> _Collect:
         for i, f in enumerate(self.p.filters):
             self.filter(f, i)
+        self.references()
         self.sensors()
         self.control()
         self.world()
-        self.texts()
-        self.properties()  # last: it reports the decimation done above
+        return self
 
 
-def write_replay_rrd(path: Path, products: ReplayProducts) -> None:
+# ----------------------------------------------------------------------------- emitting
+
+
+def _shade_series(layout: Layout, products: ReplayProducts) -> list[_Series]:
+    """Grey Measurements filling each view's y range during eclipses / outages (NaN between)."""
+    if products.eclipse is None or products.truth_t_ns is None:
+        return []
+    iv = intervals_ns(products.truth_t_ns, products.eclipse)
+    if not iv:
+        return []
+    t = np.array([x for a, b in iv for x in (a, b, b + 1)], np.int64)
+    out = []
+    for path, (lo, hi) in layout.shades.items():
+        c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        vals = np.tile([c, c, np.nan], len(iv))
+        sig = np.tile([h, h, np.nan], len(iv))
+        style = rr.Measurements.from_fields(
+            names=["no sun (eclipse / outage)"],
+            colors=[S.SHADE_RGBA],
+            widths=[0.0],
+            aggregation_policy="Off",
+        )
+        out.append(_Series(path, t, "band", "full", style, (vals, sig)))
+    return out
+
+
+def _emit(rec: rr.RecordingStream, s: _Series, res: Resolution) -> None:
+    if s.style is not None:
+        rec.log(s.path, s.style, static=True)
+    rows = (
+        res.rows(s.mode, s.t_ns, s.key())
+        if s.kind != "transform" and s.kind != "arrows"
+        else (res.rows(s.mode, s.t_ns, None))
+    )
+    rec.send_columns(s.path, indexes=_time(s.t_ns[rows]), columns=s.columns(rows))
+
+
+def _texts(
+    products: ReplayProducts, res: Resolution, layout: Layout, budget: int | None, window_s
+) -> dict[str, str]:
+    p = products
+    w = p.statistics_window_s()
+    lines = []
+    if p.summary_table:
+        lines.append(p.summary_table)
+    lines.append("")
+    if w is not None:
+        kind = (
+            "a steady state found from the data"
+            if p.window_found
+            else (
+                "**not a steady state**: none was found, so the views open on the second half"
+                if p.has_truth
+                else "the second half of the run (no truth to find a steady state)"
+            )
+        )
+        lines.append(f"**Statistics window** {w[0]:.0f}–{w[1]:.0f} s: {kind}.")
+    if window_s is not None:
+        lines.append(
+            f"**Drill-down file**: only {window_s[0]:g}–{window_s[1]:g} s of the run "
+            f"({res.describe()}); the statistics above are the whole run's."
+        )
+    lines.append(
+        f"**Time resolution of this file**: lines {res.describe('minmax')}, dots "
+        f"{res.describe('dots')} (min/max per bucket: envelopes exact), 3D every "
+        f"{res.describe('sample')}"
+        + (f"; size budget {budget / 1e6:g} MB" if budget is not None else "")
+        + ". The Parquet table has every sample."
+    )
+    if p.notes:
+        lines.append("")
+        lines.append("**Notes**")
+        lines += [f"- {n}" for n in p.notes]
+    out = {"/summary": "\n\n".join(x for x in lines if x is not None)}
+    if p.import_info or p.mapping_toml:
+        parts = ["# Imported recording", ""]
+        for k, val in sorted(p.import_info.items()):
+            parts.append(f"- **{k.removeprefix('import.')}**: {val}")
+        if p.mapping_toml:
+            parts += ["", "## Mapping", "", f"```toml\n{p.mapping_toml}\n```"]
+        if p.scenario_toml:
+            parts += [
+                "",
+                "## Scenario (filled in by the import)",
+                "",
+                f"```toml\n{p.scenario_toml}\n```",
+            ]
+        out["/scenario"] = "\n".join(parts)
+    elif p.scenario_toml:
+        out["/scenario"] = f"```toml\n{p.scenario_toml}\n```"
+    out["/world_key"] = layout.world_key
+    return out
+
+
+def _properties(
+    products: ReplayProducts, res: Resolution, budget: int | None, window_s
+) -> dict[str, str]:
+    p = products
+    props = {str(k): str(v) for k, v in sorted(p.properties.items())}
+    props.setdefault("toolkit_version", __version__)
+    props["truth_present"] = str(p.has_truth).lower()
+    props["filters"] = ", ".join(f"{f.name} ({f.label})" for f in p.filters)
+    w = p.statistics_window_s()
+    if w is not None:
+        props["steady_state_window_s"] = f"{w[0]:g} .. {w[1]:g}"
+    props["statistics_window"] = window_words(p)
+    props["display_units"] = (
+        "angles deg, gyro bias deg/h, torque µN m, wheel momentum mN m s, total momentum N m s, "
+        "scale factors ppm, misalignments mrad"
+    )
+    props["rerun_decimation"] = (
+        "none (every sample logged)"
+        if res.bucket_ns is None
+        else f"min/max per {res.describe('minmax')} bucket (envelopes exact)"
+    ) + f"; dots min/max per {res.describe('dots')}; 3D every {res.describe('sample')}"
+    props["rerun_bucket_s"] = "0" if res.bucket_ns is None else f"{res.bucket_ns / NS_PER_S:g}"
+    props["rerun_budget_bytes"] = "none" if budget is None else str(int(budget))
+    if window_s is not None:
+        props["rerun_window_s"] = f"{window_s[0]:g} .. {window_s[1]:g}"
+    return props
+
+
+def write_replay_rrd(
+    path: Path,
+    products: ReplayProducts,
+    *,
+    budget_bytes: int | None = DEFAULT_BUDGET_BYTES,
+    window_s: tuple[float, float] | None = None,
+) -> Resolution:
     """Write ``products`` to the Rerun recording ``path`` (.rrd), with the default blueprint.
 
+    ``budget_bytes``: the file stays within it for any duration (None: every sample,
+    no limit): the finest min/max bucket whose estimated size fits is chosen, and if
+    the written file still comes out larger, the next coarser one. ``window_s``
+    (t0, t1) in s on ``sim_time`` writes only that interval (every sample when it fits
+    the budget), for drilling down into a long run. Returns the resolution used.
+
     Written to a temporary name beside ``path`` and renamed at the end
-    (``toolkit.atomic``), so a crash never leaves a half-written file under the
-    final name. Raises ToolkitError (one line) when ``path`` cannot be written.
+    (``toolkit.atomic``), so a crash never leaves a half-written file under the final
+    name. Raises ToolkitError (one line) when ``path`` cannot be written, ConfigError
+    for a window without samples or a budget too small for even the coarsest bucket.
     """
-    with rrd_recording(Path(path), recording_id_for(products)) as rec:
-        rec.send_blueprint(build_blueprint(products), make_active=True, make_default=True)
-        _Writer(rec, products).run()
+    path = Path(path)
+    if window_s is not None:
+        try:
+            products = crop(products, float(window_s[0]), float(window_s[1]))
+        except ValueError as exc:
+            raise ConfigError(f"--window {window_s[0]:g}:{window_s[1]:g}: {exc}") from None
+        if products.time_span_ns() is None:
+            raise ConfigError(
+                f"--window {window_s[0]:g}:{window_s[1]:g}: no sample in that interval; give "
+                "times in s on the recording's sim_time"
+            )
+    if budget_bytes is not None and budget_bytes <= 0:
+        raise ConfigError(f"--rrd-budget-mb must be positive, got {budget_bytes / 1e6:g}")
+    span = products.time_span_ns() or (0, 0)
+    span_ns = max(1, span[1] - span[0])
+    derived = derive(products)
+    col = _Collect(products, derived).run()
+    sizes = [
+        (
+            s.mode,
+            len(s.t_ns),
+            int(s.t_ns[-1] - s.t_ns[0]) if len(s.t_ns) else 0,
+            median_dt_ns(s.t_ns),
+            s.values_per_row(),
+        )
+        for s in col.out
+    ]
+    index, res = choose_bucket(sizes, span_ns, budget_bytes)
+    rid = recording_id_for(products)
+    with atomic_path(path) as tmp:
+        while True:
+            bp, layout = build_blueprint(products, derived, res)
+            with rrd_stream(tmp, rid, shown_as=path) as rec:
+                rec.send_blueprint(bp, make_active=True, make_default=True)
+                rec.send_recording_name(products.recording)
+                for ent, arch in col.static:
+                    rec.log(ent, arch, static=True)
+                for s in col.out + _shade_series(layout, products):
+                    _emit(rec, s, res)
+                for ent, text in _texts(products, res, layout, budget_bytes, window_s).items():
+                    rec.log(
+                        ent, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True
+                    )
+                rec.send_property(
+                    "toolkit", rr.AnyValues(**_properties(products, res, budget_bytes, window_s))
+                )
+            size = tmp.stat().st_size
+            if budget_bytes is None or size <= budget_bytes:
+                return res
+            if index + 1 >= LADDER_STEPS:
+                raise ConfigError(
+                    f"{path}: the .rrd needs {size / 1e6:.1f} MB even at the coarsest bucket "
+                    f"({res.describe()}); raise --rrd-budget-mb above {budget_bytes / 1e6:g}"
+                )
+            index += 1
+            res = resolution_at(index, span_ns)
