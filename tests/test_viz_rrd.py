@@ -210,7 +210,9 @@ def test_steps_are_logged_at_their_own_levels_with_aggregation_off(products, dat
         assert ent["static"]["SeriesLines:aggregation_policy"] == [1]  # Off
         assert ent["static"]["SeriesLines:interpolation_mode"]  # a step
     # a line keeps its per-pixel envelope (MinMax), never the average
-    assert data[f"/att_error/roll/{f.name}/error_deg"]["static"]["SeriesLines:aggregation_policy"] == [5]
+    assert data[f"/att_error/roll/{f.name}/error_deg"]["static"][
+        "SeriesLines:aggregation_policy"
+    ] == [5]
 
 
 def test_eclipse_is_shaded_on_every_time_view(products, rrd, data):
@@ -314,7 +316,7 @@ def test_blueprint_first_tab_and_opening_ranges(rrd, products):
     first = "/" + tabs["ContainerBlueprint:contents"][0].lstrip("/")
     assert ents[first]["ContainerBlueprint:display_name"] == [ERRORS_TAB]
     views = blueprint_views(rrd)
-    for name, v in views.items():
+    for v in views.values():
         ent = v["entity"]
         if ents.get(ent, {}).get("ViewBlueprint:class_identifier") != ["TimeSeries"]:
             continue
@@ -409,7 +411,9 @@ def test_a_third_filter_gets_its_colour_and_every_per_filter_view(tmp_path):
     calibration gets a tab with the truth."""
     from toolkit.viz.style import filter_color
 
-    p = example_products(np.random.default_rng(9), duration_s=300.0, filters=("sskf", "ekf", "ekf-cal"))
+    p = example_products(
+        np.random.default_rng(9), duration_s=300.0, filters=("sskf", "ekf", "ekf-cal")
+    )
     path = tmp_path / "three.rrd"
     write_replay_rrd(path, p)
     views = blueprint_views(path)
@@ -418,7 +422,9 @@ def test_a_third_filter_gets_its_colour_and_every_per_filter_view(tmp_path):
     for f in p.filters:
         for axis in AXES:
             assert f"{f.label} {axis} error ±1σ, grey σ(+) (deg) · steady state" in views
-            assert any(n.startswith(f"{f.label} bias {'xyz'[AXES.index(axis)]} error") for n in views)
+            assert any(
+                n.startswith(f"{f.label} bias {'xyz'[AXES.index(axis)]} error") for n in views
+            )
             assert any(n.startswith(f"{f.label} {axis} innovation") for n in views)
         # the multi-filter views name every filter with its colour
         sigma = next(n for n in views if n.startswith("Roll reported 1σ"))
@@ -483,9 +489,10 @@ def test_imported_bench_views_name_its_frame_and_skip_filled_columns(tmp_path):
     labels = data["/world/lvlh_labels"]["static"]["Points3D:labels"]
     assert labels == ["x_ENU", "y_ENU", "z_ENU"]
     assert "/world/sun" not in data and "/world/earth" not in data
-    assert "no sun arrow: the recording has no scenario" in data["/world_key"]["static"][
-        "TextDocument:text"
-    ][0]
+    assert (
+        "no sun arrow: the recording has no scenario"
+        in data["/world_key"]["static"]["TextDocument:text"][0]
+    )
     scen = data["/scenario"]["static"]["TextDocument:text"][0]
     assert "synthesized from the optical reference" in scen and 'name = "bench"' in scen
     assert "3 dof" in data["/summary"]["static"]["TextDocument:text"][0]
@@ -540,7 +547,11 @@ def test_change_points_reconstruct_a_step_signal():
 def long_products():
     # 6 h at 10 Hz on the evaluation grid: 216,001 rows per series
     return example_products(
-        np.random.default_rng(5), duration_s=21600.0, gyro_hz=10.0, meas_hz=0.2, filters=("sskf", "ekf")
+        np.random.default_rng(5),
+        duration_s=21600.0,
+        gyro_hz=10.0,
+        meas_hz=0.2,
+        filters=("sskf", "ekf"),
     )
 
 
@@ -548,12 +559,12 @@ def test_budget_is_met_by_choosing_the_bucket_and_stated(tmp_path, long_products
     """Issue 12 item 2: the size budget holds, the envelopes survive, the bucket is stated."""
     p = long_products
     full = tmp_path / "full.rrd"
-    res_full = write_replay_rrd(full, p, budget_bytes=None)
+    res_full = write_replay_rrd(full, p, budget_bytes=None, max_line_buckets=None)
     assert res_full.bucket_ns is None
     big = full.stat().st_size
     budget = int(big / 6)
     small = tmp_path / "small.rrd"
-    res = write_replay_rrd(small, p, budget_bytes=budget)
+    res = write_replay_rrd(small, p, budget_bytes=budget, max_line_buckets=None)
     assert small.stat().st_size <= budget
     assert res.bucket_ns is not None and res.bucket_ns >= 1_000_000_000
     data = read_rrd(small)
@@ -572,6 +583,17 @@ def test_budget_is_met_by_choosing_the_bucket_and_stated(tmp_path, long_products
     assert props["rerun_bucket_s"] == [f"{res.bucket_ns / NS_PER_S:g}"]
     assert props["rerun_budget_bytes"] == [str(budget)]
     assert f"min/max per {word}" in props["rerun_decimation"][0]
+
+
+def test_an_overview_keeps_at_most_max_line_buckets(tmp_path, long_products):
+    from toolkit.viz.decimation import MAX_LINE_BUCKETS
+
+    p = long_products
+    res = write_replay_rrd(tmp_path / "o.rrd", p)  # the default budget is far away
+    span = p.time_span_ns()[1] - p.time_span_ns()[0]
+    assert res.bucket_ns >= span / MAX_LINE_BUCKETS
+    n = len(read_rrd(tmp_path / "o.rrd")["/att_error/yaw/ekf/error_deg"]["t"])
+    assert n <= 2 * MAX_LINE_BUCKETS + 2
 
 
 def test_budget_too_small_for_any_bucket_is_refused(tmp_path, products):

@@ -71,7 +71,7 @@ def example_products(
         sigma_b = (1e-3 * DEG / 3600.0) * (1.0 + 20.0 * decay) * np.ones((1, 3))
         err = ar1(rng, (n, 3), 20.0 * gyro_hz) * sigma if truth else None
         err_b = ar1(rng, (n, 3), 200.0 * gyro_hz) * sigma_b if truth else None
-        est = 0.01 * DEG * np.sin(t_s / 100.0)[:, None] * np.ones((1, 3))
+        est = 0.01 * DEG * np.sin(t_s[:, None] / 100.0 + np.array([0.0, 2.0, 4.0]))
         innov_sigma = np.full((m, 3), 0.02 * DEG)
         innov = rng.standard_normal((m, 3)) * innov_sigma
         innov[eclipse_m, 2] = np.nan

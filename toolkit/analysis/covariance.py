@@ -284,5 +284,11 @@ def run_covariance_study(
     if rrd_path is not None:
         from toolkit.viz.covariance_rrd import write_covariance_rrd
 
-        write_covariance_rrd(df, Path(rrd_path), required_deg=required_deg, best_t_update_s=best)
+        write_covariance_rrd(
+            df,
+            Path(rrd_path),
+            required_deg=required_deg,
+            best_t_update_s=best,
+            scenario_t_update_s=cfg.t_update_s,
+        )
     return 0

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,7 +51,9 @@ class RunResult:
     """One run: its metrics rows (one per filter) and its time series at the truth times.
 
     t_s (T,) s; err_rad[filter] (T, 3) attitude error roll/pitch/yaw (rad);
-    sigma_rad[filter] (T, 3) reported 1 sigma (rad).
+    sigma_rad[filter] (T, 3) reported 1 sigma (rad); nees_att[filter] (T,) the 3-dof
+    attitude NEES and nees[filter] (T,) the 6-dof [attitude, bias] NEES where a sensor epoch
+    with truth falls on t_s (NaN elsewhere; empty dicts when the run function has none).
     """
 
     index: int
@@ -59,6 +62,8 @@ class RunResult:
     err_rad: dict[str, F64]
     sigma_rad: dict[str, F64]
     wall_s: float = 0.0
+    nees_att: dict[str, F64] = field(default_factory=dict)
+    nees: dict[str, F64] = field(default_factory=dict)
 
 
 @dataclass(slots=True)
@@ -72,7 +77,8 @@ class CampaignResult:
     ``steady_state``.
     ``ensemble``: one row per (filter, t_s): ``rms_error_rad_{axis}`` = RMS over
     runs of the error at t, ``mean_sigma_rad_{axis}`` = mean over runs of the
-    reported sigma at t, ``runs`` = runs with a finite error there.
+    reported sigma at t, ``runs`` = runs with a finite error there; the spread
+    envelope and the ensemble NEES (see :func:`_ensemble`).
     """
 
     scenario: str
@@ -218,7 +224,7 @@ def run_one(scenario: Scenario, i: int, base_seed: int) -> RunResult:
     from toolkit.config import filter_config
 
     cfg = filter_config(scenario)
-    err, sigma, extra = {}, {}, {}
+    err, sigma, extra, nees_att, nees = {}, {}, {}, {}, {}
     t_s = None
     for name, runner in (("sskf", run_sskf), ("ekf", run_ekf)):
         out = runner(inputs, cfg)[0]
@@ -226,6 +232,7 @@ def run_one(scenario: Scenario, i: int, base_seed: int) -> RunResult:
         t_s = ev.t_ns * 1e-9
         err[name] = np.asarray(ev.err_att_rad, dtype=np.float64)
         sigma[name] = np.asarray(ev.sigma_att_rad, dtype=np.float64)
+        nees_att[name], nees[name] = _on_grid(ev.t_ns, ev.nees_t_ns, ev.nees_att, ev.nees)
         extra[name] = {
             "nis": out.nis,
             "nis_dof": out.nis_dof,
@@ -234,7 +241,24 @@ def run_one(scenario: Scenario, i: int, base_seed: int) -> RunResult:
         }
     assert t_s is not None
     rows = _rows(i, draws, t_s, err, sigma, extra)
-    return RunResult(i, rows, t_s, err, sigma, time.perf_counter() - t_wall)
+    return RunResult(i, rows, t_s, err, sigma, time.perf_counter() - t_wall, nees_att, nees)
+
+
+def _on_grid(
+    t_ns: NDArray[np.int64],
+    nees_t_ns: NDArray[np.int64] | None,
+    *series: NDArray[np.float64] | None,
+) -> tuple[F64, ...]:
+    """NEES series at their own epochs -> on the evaluation grid ``t_ns`` (NaN elsewhere)."""
+    out = []
+    for v in series:
+        g = np.full(len(t_ns), np.nan)
+        if v is not None and nees_t_ns is not None and len(nees_t_ns):
+            i = np.searchsorted(t_ns, nees_t_ns)
+            ok = (i < len(t_ns)) & (t_ns[np.minimum(i, len(t_ns) - 1)] == nees_t_ns)
+            g[i[ok]] = np.asarray(v, np.float64)[ok]
+        out.append(g)
+    return tuple(out)
 
 
 def toy_run(scenario: Scenario, i: int, base_seed: int) -> RunResult:
@@ -253,7 +277,7 @@ def toy_run(scenario: Scenario, i: int, base_seed: int) -> RunResult:
     t = np.arange(n, dtype=np.float64)
     a = math.exp(-1.0 / 60.0)
     sig = 1e-4
-    err, sigma = {}, {}
+    err, sigma, nees_att = {}, {}, {}
     for f, t_dec in (("sskf", 150.0), ("ekf", 60.0)):
         w = rng.standard_normal((n, 3)) * math.sqrt(1 - a * a)
         x = np.empty((n, 3))
@@ -262,15 +286,31 @@ def toy_run(scenario: Scenario, i: int, base_seed: int) -> RunResult:
             x[k] = a * x[k - 1] + w[k]
         err[f] = sig * (x + 30.0 * np.exp(-t / t_dec)[:, None])
         sigma[f] = np.full((n, 3), sig)
+        # the covariance is diagonal (sig^2 I): the attitude NEES is the sum of (e / sig)^2
+        nees_att[f] = np.sum((err[f] / sigma[f]) ** 2, axis=1)
     rows = _rows(i, draws, t, err, sigma, {})
-    return RunResult(i, rows, t, err, sigma, time.perf_counter() - t_wall)
+    return RunResult(i, rows, t, err, sigma, time.perf_counter() - t_wall, nees_att, {})
 
 
 # --- the campaign --------------------------------------------------------------------------------
 
 
+#: the spread envelope of the runs' errors: these quantiles over runs at each time
+SPREAD_QUANTILES: tuple[float, float] = (0.05, 0.95)
+
+
 def _ensemble(results: list[RunResult]) -> pl.DataFrame:
-    """RMS over runs of the error and mean over runs of the sigma, at the common times."""
+    """Ensemble statistics over the runs at the common times, per filter.
+
+    Columns per axis: ``rms_error_rad`` (RMS over runs of the error), ``mean_sigma_rad``
+    (mean over runs of the reported sigma), ``mean_error_rad`` (mean over runs),
+    ``err_p05_rad`` / ``err_p95_rad`` (the 5 % and 95 % quantiles over runs of the error:
+    the spread envelope; a consistent filter's is about ±1.645 sigma). Per time: ``runs``
+    (runs with a finite error on every axis), ``nees_att_mean`` / ``nees_mean`` (mean over
+    runs of the 3-dof attitude and 6-dof NEES where the runs have one, NaN elsewhere) and
+    ``nees_runs`` (runs averaged there): the ensemble NEES of Bar-Shalom sec. 5.4, whose
+    95 % bounds are ``chi2.ppf([0.025, 0.975], dof * nees_runs) / nees_runs``.
+    """
     t = results[0].t_s
     n = min(r.t_s.size for r in results)
     t = t[:n]
@@ -279,20 +319,45 @@ def _ensemble(results: list[RunResult]) -> pl.DataFrame:
         e2 = np.zeros((n, 3))
         cnt = np.zeros((n, 3))
         ssum = np.zeros((n, 3))
+        esum = np.zeros((n, 3))
         for r in results:  # run order: the sums are the same whatever finished first
             e = r.err_rad[f][:n]
             ok = np.isfinite(e)
             e2 += np.where(ok, e * e, 0.0)
+            esum += np.where(ok, e, 0.0)
             cnt += ok
             ssum += np.where(ok, r.sigma_rad[f][:n], 0.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
+        stack = np.stack([r.err_rad[f][:n] for r in results])  # (runs, n, 3), run order
+        with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN times -> NaN, as documented
             rmse = np.sqrt(e2 / cnt)
             msig = ssum / cnt
+            mean = esum / cnt
+            lo, hi = np.nanquantile(stack, SPREAD_QUANTILES, axis=0)
         cols: dict[str, Any] = {"filter": [f] * n, "t_s": t}
         for j, ax in enumerate(AXES):
             cols[f"rms_error_rad_{ax}"] = rmse[:, j]
             cols[f"mean_sigma_rad_{ax}"] = msig[:, j]
+            cols[f"mean_error_rad_{ax}"] = mean[:, j]
+            cols[f"err_p05_rad_{ax}"] = lo[:, j]
+            cols[f"err_p95_rad_{ax}"] = hi[:, j]
         cols["runs"] = cnt.min(axis=1).astype(np.int64)
+        for key, col in (("nees_att", "nees_att_mean"), ("nees", "nees_mean")):
+            got = [getattr(r, key).get(f) for r in results]
+            if any(g is None for g in got):
+                cols[col] = np.full(n, np.nan)
+                if key == "nees_att":
+                    cols["nees_runs"] = np.zeros(n, np.int64)
+                continue
+            v = np.stack([g[:n] for g in got])
+            ok = np.isfinite(v)
+            k = ok.sum(axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                cols[col] = np.where(
+                    k > 0, np.where(ok, v, 0.0).sum(axis=0) / np.maximum(k, 1), np.nan
+                )
+            if key == "nees_att":
+                cols["nees_runs"] = k.astype(np.int64)
         frames.append(pl.DataFrame(cols))
     return pl.concat(frames)
 
@@ -436,12 +501,14 @@ def print_campaign(res: CampaignResult) -> None:
         "transient (s)",
     ):
         tab.add_column(c, justify="right")
+    from toolkit.estimators.filters import label
+
     for f in FILTERS:
         if f not in set(res.metrics["filter"].to_list()):
             continue
         for ax, v in res.pooled(f).items():
             tab.add_row(
-                f,
+                label(f),
                 ax,
                 f"{v['rms_error_deg']:.5f}",
                 f"{v['sigma_deg']:.5f}",
@@ -472,8 +539,17 @@ def run_montecarlo_cli(
     _atomic_parquet(res.metrics, output)
     _atomic_parquet(res.ensemble, ensemble_path(output))
     if rrd_path is not None:
+        from toolkit.estimators.filters import label
         from toolkit.viz.montecarlo_rrd import write_montecarlo_rrd
 
-        write_montecarlo_rrd(res.ensemble, Path(rrd_path), title=f"{res.scenario}: {res.runs} runs")
+        filters = list(dict.fromkeys(res.ensemble["filter"].to_list()))
+        write_montecarlo_rrd(
+            res.ensemble,
+            Path(rrd_path),
+            title=f"Monte Carlo '{res.scenario}': {res.runs} runs, base seed {res.base_seed}",
+            labels={f: label(f) for f in filters},
+            metrics=res.metrics,
+            pooled={label(f): res.pooled(f) for f in filters},
+        )
     print_campaign(res)
     return 0

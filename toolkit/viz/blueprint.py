@@ -65,14 +65,19 @@ class Layout:
     world_key: str = ""
 
 
-def whole_recording() -> rrb.VisibleTimeRange:
-    """Visible time range covering all of ``sim_time`` (infinite start and end)."""
+def whole_recording(timeline: str = TIMELINE) -> rrb.VisibleTimeRange:
+    """Visible time range covering all of ``timeline`` (infinite start and end)."""
     return rrb.VisibleTimeRange(
-        TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+        timeline, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
     )
 
 
-def _x_axis(x_s: tuple[float, float] | None) -> rrb.TimeAxis:
+def time_axis(x_s: tuple[float, float] | None) -> rrb.TimeAxis:
+    """The x axis opening on [x_s] (s; a duration timeline) or on the whole recording (None).
+
+    The viewer's default for a view that is not told otherwise follows the time cursor,
+    and a recording opened at its end would show only its last seconds.
+    """
     if x_s is None:
         inf = rrb.TimeRangeBoundary.infinite()
         return rrb.TimeAxis(view_range=rr.TimeRange(start=inf, end=inf))
@@ -121,7 +126,7 @@ class _Views:
             contents=contents,
             time_ranges=[whole_recording()],
             axis_y=None if y is None else rrb.ScalarAxis(range=y, zoom_lock=False),
-            axis_x=_x_axis(x),
+            axis_x=time_axis(x),
             plot_legend=rrb.PlotLegend(corner=legend or "RightTop", visible=legend is not None),
         )
 
@@ -131,6 +136,8 @@ class _Views:
 #: the viewer labels y ticks only at multiples of a power of ten, and only when they are
 #: at least about this far apart (px); a range between two such steps shows "0" alone
 MIN_LABEL_PX: float = 20.0
+#: a range is widened at most this much for its labels
+MAX_WIDEN: float = 2.5
 
 
 def readable_range(y: tuple[float, float], height_px: float = 190.0) -> tuple[float, float]:
@@ -139,24 +146,28 @@ def readable_range(y: tuple[float, float], height_px: float = 190.0) -> tuple[fl
     The viewer's plot draws labelled ticks at multiples of 10^k spaced at least
     MIN_LABEL_PX apart; a range of ±93 on a 180 px plot gets ticks every 100 and shows
     only "0". The range is widened to the next multiples of that step (symmetric ranges
-    stay symmetric), so the axis reads -100, 0, 100.
+    stay symmetric), so the axis reads -100, 0, 100; by at most MAX_WIDEN, else it is
+    left as it is.
     """
     lo, hi = float(y[0]), float(y[1])
     if not (np.isfinite(lo) and np.isfinite(hi)) or hi <= lo:
         return (lo, hi)
+    orig = (lo, hi)
     symmetric = abs(lo + hi) <= 1e-9 * (hi - lo)
     for _ in range(4):
         w = hi - lo
         step = 10.0 ** np.ceil(np.log10(MIN_LABEL_PX * w / max(height_px, 1.0)))
         inside = np.floor(hi / step + 1e-9) - np.ceil(lo / step - 1e-9) + 1
         if inside >= 2:
-            return (lo, hi)
+            # a plot too short for the next decade keeps its range (fewer labels, not a
+            # flattened curve)
+            return (lo, hi) if hi - lo <= MAX_WIDEN * (orig[1] - orig[0]) else orig
         if symmetric:
             lo, hi = -1.06 * step, 1.06 * step
         else:
             lo = min(lo, np.floor(lo / step) * step - 0.06 * step)
             hi = max(hi, np.ceil(hi / step) * step + 0.06 * step)
-    return (lo, hi)
+    return orig
 
 
 def _mask(t_ns: np.ndarray, x_s: tuple[float, float] | None) -> np.ndarray:
@@ -797,8 +808,8 @@ class _Tabs:
         views = [
             self.v.view(
                 f"est_{f.name}",
-                f"{f.label}: estimated roll red, pitch green, yaw blue rel. {p.reference_frame} "
-                f"(deg) · {self.words}{self.dec}",
+                f"{f.label} estimate rel. {p.reference_frame} (deg): roll red, pitch green, "
+                f"yaw blue · {self.words}{self.dec}",
                 [f"/estimate/{f.name}/euler_BL_deg"],
                 y=y if p.is_lvlh else None,
                 x=self.win,
@@ -841,6 +852,8 @@ __all__ = [
     "robust_range",
     "steady_state_range",
     "transient_span_s",
+    "readable_range",
+    "time_axis",
     "whole_recording",
     "window_words",
 ]

@@ -59,17 +59,24 @@ BUCKET_LADDER_S: tuple[float, ...] = (
     21600.0,
     86400.0,
 )
+#: an overview file keeps at most this many min/max buckets per line over the run: a plot
+#: is at most a few thousand pixels wide, and the web viewer decodes every row it is sent
+#: (the demo's first frame: 39 s at every sample, 30 s at 5 s buckets, under load); the
+#: drill-down ``window`` writes every sample of its interval instead
+MAX_LINE_BUCKETS: int = 10_000
 #: dots: at most 2 x DOT_BUCKETS per series (a regular subsample)
 DOT_BUCKETS: int = 2000
 #: the 3D view's attitude is sampled at most this often (s): attitude is smooth
 TRANSFORM_STEP_S: float = 1.0
 #: the default size budget of a replay's .rrd (bytes); `toolkit replay --rrd-budget-mb`
 DEFAULT_BUDGET_BYTES: int = 150_000_000
-#: bytes on disk per logged row and per float value in a row (rerun-sdk 0.41, measured on
-#: replay files: the row id, the time and the list offsets; values are incompressible)
-ROW_BYTES: float = 22.0
-VALUE_BYTES: float = 8.5
-#: bytes of everything that does not scale with the rows (blueprint, texts, styles)
+#: bytes on disk per logged row and per float value in a row, per series (its static style
+#: and chunk headers) and per file (blueprint, texts): rerun-sdk 0.41, fitted to the demo's
+#: .rrd written at every sample, 5 s and 30 s buckets (45.5, 21.7, 5.4 MB; the estimate
+#: from these constants is within 6 % of each, and the writer checks the real size)
+ROW_BYTES: float = 15.0
+VALUE_BYTES: float = 5.5
+SERIES_BYTES: float = 8_000.0
 FIXED_BYTES: float = 400_000.0
 #: the estimate is aimed below the budget by this factor (the real size is checked)
 BUDGET_MARGIN: float = 0.9
@@ -271,7 +278,7 @@ def estimate_bytes(series: Iterable[tuple[str, int, int, float, int]], res: Reso
     """Estimated .rrd size: series are (mode, rows, span_ns, median dt_ns, values per row)."""
     total = FIXED_BYTES
     for mode, n, span, dt, k in series:
-        total += max_rows(mode, n, span, dt, res) * (ROW_BYTES + VALUE_BYTES * k)
+        total += SERIES_BYTES + max_rows(mode, n, span, dt, res) * (ROW_BYTES + VALUE_BYTES * k)
     return total
 
 
@@ -280,15 +287,23 @@ def choose_bucket(
     span_ns: int,
     budget_bytes: float | None,
     *,
-    start: int = 0,
+    min_bucket_ns: int = 0,
 ) -> tuple[int, Resolution]:
-    """The finest resolution whose estimated size fits ``budget_bytes`` (x BUDGET_MARGIN).
+    """The finest resolution, no finer than ``min_bucket_ns``, whose estimated size fits
+    ``budget_bytes`` (x BUDGET_MARGIN).
 
     Returns (ladder index, resolution); index 0 is "every sample", i the bucket
-    BUCKET_LADDER_S[i - 1]. ``start`` skips finer steps (after a real size came out
-    over the budget). The coarsest step is returned when nothing fits.
+    BUCKET_LADDER_S[i - 1]. The coarsest step is returned when nothing fits.
     """
     ladder: list[int | None] = [None] + [int(round(b * NS_PER_S)) for b in BUCKET_LADDER_S]
+    start = 0
+    if min_bucket_ns > 0:
+        # every sample is kept only when every series is already that slow
+        start = next(
+            (i for i in range(1, len(ladder)) if ladder[i] >= min_bucket_ns), len(ladder) - 1
+        )
+        if all(dt >= ladder[start] for _, n, _, dt, _ in series if n >= 3):
+            start = 0
     for i in range(start, len(ladder)):
         res = Resolution(ladder[i], span_ns)
         if budget_bytes is None or estimate_bytes(series, res) <= BUDGET_MARGIN * budget_bytes:
@@ -311,6 +326,7 @@ __all__ = [
     "DEFAULT_BUDGET_BYTES",
     "DOT_BUCKETS",
     "LADDER_STEPS",
+    "MAX_LINE_BUCKETS",
     "Resolution",
     "change_point_indices",
     "choose_bucket",

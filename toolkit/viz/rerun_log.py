@@ -48,6 +48,7 @@ from toolkit.viz.blueprint import AXES, MAGNIFY, Layout, build_blueprint, window
 from toolkit.viz.decimation import (
     DEFAULT_BUDGET_BYTES,
     LADDER_STEPS,
+    MAX_LINE_BUCKETS,
     Resolution,
     choose_bucket,
     median_dt_ns,
@@ -201,7 +202,7 @@ class _Collect:
         *,
         names: str,
         color: Sequence[int],
-        size: float = 1.5,
+        size: float = 2.0,
         mode: str = "dots",
     ) -> None:
         """Scalars (N,) at ``path`` drawn as translucent dots (bucketed: min/max per dot bucket)."""
@@ -915,14 +916,17 @@ def write_replay_rrd(
     *,
     budget_bytes: int | None = DEFAULT_BUDGET_BYTES,
     window_s: tuple[float, float] | None = None,
+    max_line_buckets: int | None = MAX_LINE_BUCKETS,
 ) -> Resolution:
     """Write ``products`` to the Rerun recording ``path`` (.rrd), with the default blueprint.
 
-    ``budget_bytes``: the file stays within it for any duration (None: every sample,
-    no limit): the finest min/max bucket whose estimated size fits is chosen, and if
-    the written file still comes out larger, the next coarser one. ``window_s``
-    (t0, t1) in s on ``sim_time`` writes only that interval (every sample when it fits
-    the budget), for drilling down into a long run. Returns the resolution used.
+    ``budget_bytes``: the file stays within it for any duration (None: no limit): the
+    finest min/max bucket whose estimated size fits is chosen, and if the written file
+    still comes out larger, the next coarser one. An overview also keeps at most
+    ``max_line_buckets`` buckets per line over the run (None: no such floor), because
+    the web viewer decodes every row it is sent. ``window_s`` (t0, t1) in s on
+    ``sim_time`` writes only that interval, at every sample when it fits the budget,
+    for drilling down into a long run. Returns the resolution used.
 
     Written to a temporary name beside ``path`` and renamed at the end
     (``toolkit.atomic``), so a crash never leaves a half-written file under the final
@@ -956,7 +960,10 @@ def write_replay_rrd(
         )
         for s in col.out
     ]
-    index, res = choose_bucket(sizes, span_ns, budget_bytes)
+    # an overview keeps at most MAX_LINE_BUCKETS buckets per line; a drill-down window, every
+    # sample that fits the budget
+    floor_ns = 0 if window_s is not None or not max_line_buckets else span_ns // max_line_buckets
+    index, res = choose_bucket(sizes, span_ns, budget_bytes, min_bucket_ns=floor_ns)
     rid = recording_id_for(products)
     with atomic_path(path) as tmp:
         while True:

@@ -26,7 +26,7 @@ AXIS_COLORS: tuple[RGB, RGB, RGB] = ((214, 39, 40), (44, 160, 44), (31, 119, 180
 #: alpha of a filter's translucent ±1σ band
 BAND_ALPHA: int = 110
 #: alpha of dots (innovations, sensor errors): the band under them stays visible
-DOT_ALPHA: int = 150
+DOT_ALPHA: int = 200
 #: chi-square bounds, closed forms, references
 BOUND_COLOR: RGB = (90, 90, 90)
 #: the closed-form sigma before a correction (lighter than P(+))
