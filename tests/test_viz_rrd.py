@@ -27,20 +27,18 @@ DEG_PER_H = DEG / HOUR
 # ----------------------------------------------------------------------------- reading back
 
 
-def read_rrd(path: Path) -> dict[str, dict]:
+def read_rrd(path: Path, timeline: str = "sim_time") -> dict[str, dict]:
     """{entity: {"t": int64 ns (temporal rows), "rows": [(t, {component: value})], "static": {...}}}."""
     out: dict[str, dict] = {}
     for chunk in rr.chunk.RrdReader(path).stream():
         rb = chunk.to_record_batch()
         ent = out.setdefault(chunk.entity_path, {"static": {}, "rows": []})
-        data = [
-            n for n in rb.schema.names if not n.startswith("rerun.controls") and n != "sim_time"
-        ]
+        data = [n for n in rb.schema.names if not n.startswith("rerun.controls") and n != timeline]
         if chunk.is_static:
             for n in data:
                 ent["static"][n] = rb.column(n).to_pylist()[-1]
             continue
-        t = rb.column("sim_time").cast("int64").to_numpy()
+        t = rb.column(timeline).cast("int64").to_numpy()
         cols = {n: rb.column(n).to_pylist() for n in data}
         for i in range(len(t)):
             ent["rows"].append((int(t[i]), {n: cols[n][i] for n in data}))

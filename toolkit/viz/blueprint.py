@@ -775,16 +775,16 @@ class _Tabs:
             rrb.Spatial3DView(
                 name="3D",
                 origin="/world",
-                # LVLH is x along track, y -orbit normal, z nadir: look from behind, the +y side
-                # and above (up is -z), so that nadir points down and x and y both show
+                # LVLH is x along track, y -orbit normal, z nadir: look from the +y side and
+                # above (up is -z), so that x points right, nadir down and y at the viewer
                 eye_controls=rrb.EyeControls3D(
-                    position=(-1.6, -3.8, -2.0),
-                    look_target=(0.5, 0.1, 0.7),
+                    position=(2.0, 4.0, -1.7),
+                    look_target=(0.3, 0.0, 0.5),
                     eye_up=(0.0, 0.0, -1.0),
                 ),
             ),
             rrb.TextDocumentView(name="Key", origin="/world_key"),
-            row_shares=[6, 1],
+            row_shares=[4, 1],
             name="3D",
         )
 

@@ -78,6 +78,11 @@ def _time(t_s: np.ndarray) -> list[rr.TimeColumn]:
     return [rr.TimeColumn(TIMELINE, duration=t_ns.astype("timedelta64[ns]"))]
 
 
+def _zeta_percent(g: pl.DataFrame) -> np.ndarray:
+    """sigma(-)/sigma(+) - 1 (%) per row: zeta - 1 of docs/model.md."""
+    return 100.0 * (np.sqrt(g["p_theta_prior"].to_numpy() / g["p_theta_post"].to_numpy()) - 1.0)
+
+
 def _finite(x: float | None) -> bool:
     return x is not None and isinstance(x, (int, float)) and math.isfinite(x)
 
@@ -107,6 +112,7 @@ def write_covariance_rrd(
     top = 1.15 * (min(prior_max, 3.0 * req) if req else prior_max)
     if req:
         top = max(top, 1.3 * req)
+    z_top = max(float(np.max(_zeta_percent(per_axis[ax]))) for ax in AXES)
     marks = []
     if best is not None:
         marks.append(f"chosen T_up = {best:g} s black")
@@ -155,7 +161,7 @@ def write_covariance_rrd(
         "σθ(−)/σθ(+) − 1 (%) vs T_up (x: T_up in s): roll red, pitch green, yaw blue — the "
         "gap between the two curves above",
         [f"/attitude/zeta_percent/{ax}" for ax in AXES] + ["/design/chosen_zeta"],
-        None,
+        (0.0, 1.15 * z_top),
         height=150.0,
     )
     note = "no requirement given"
@@ -201,7 +207,6 @@ def write_covariance_rrd(
                 )
                 rec.send_columns(ent, indexes=_time(t), columns=rr.Scalars.columns(scalars=vals))
             post = np.sqrt(g["p_theta_post"].to_numpy())
-            prior = np.sqrt(g["p_theta_prior"].to_numpy())
             ent = f"/attitude/zeta_percent/{ax}"
             rec.log(
                 ent,
@@ -213,7 +218,7 @@ def write_covariance_rrd(
             rec.send_columns(
                 ent,
                 indexes=_time(t),
-                columns=rr.Scalars.columns(scalars=100.0 * (prior / post - 1.0)),
+                columns=rr.Scalars.columns(scalars=_zeta_percent(g)),
             )
             if "mc_rms_error" in g.columns:
                 mc = g["mc_rms_error"].to_numpy()
@@ -250,21 +255,6 @@ def write_covariance_rrd(
                 )
         # vertical lines: two rows at the same T_up, drawn with aggregation off
         b_top = max(float(np.sqrt(per_axis[ax]["p_bias_prior"].max())) / DEG_PER_H for ax in AXES)
-        z_top = max(
-            float(
-                np.max(
-                    100.0
-                    * (
-                        np.sqrt(
-                            per_axis[ax]["p_theta_prior"].to_numpy()
-                            / per_axis[ax]["p_theta_post"].to_numpy()
-                        )
-                        - 1.0
-                    )
-                )
-            )
-            for ax in AXES
-        )
         for name, t_mark, color in (
             ("chosen", best, COLORS["chosen"]),
             ("scenario", scen, COLORS["scenario"]),

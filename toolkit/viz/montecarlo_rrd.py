@@ -156,19 +156,19 @@ def write_montecarlo_rrd(
                     x=(t0, min(t1, steady + max(60.0, 0.1 * (steady - t0)))),
                 )
             )
+            # one y range per axis for every filter: the spreads are compared side by side
+            top = 0.0
             for f in filters:
                 g = groups[f]
-                t = g["t_s"].to_numpy()
-                m = t >= steady
-                lo, hi = (
-                    g[f"err_p05_rad_{ax}"].to_numpy() / DEG,
-                    g[f"err_p95_rad_{ax}"].to_numpy() / DEG,
-                )
-                s = SPREAD_Z * g[f"mean_sigma_rad_{ax}"].to_numpy() / DEG
-                top = max(
-                    float(np.nanquantile(np.abs(np.r_[lo[m], hi[m]]), 0.99)) if m.any() else 0.0,
-                    float(np.nanquantile(s[m], 0.99)) if m.any() else 0.0,
-                )
+                m = g["t_s"].to_numpy() >= steady
+                if not m.any():
+                    continue
+                lo = g[f"err_p05_rad_{ax}"].to_numpy()[m] / DEG
+                hi = g[f"err_p95_rad_{ax}"].to_numpy()[m] / DEG
+                s = SPREAD_Z * g[f"mean_sigma_rad_{ax}"].to_numpy()[m] / DEG
+                top = max(top, float(np.nanquantile(np.abs(np.r_[lo, hi]), 0.99)))
+                top = max(top, float(np.nanquantile(s, 0.99)))
+            for f in filters:
                 spread_views.append(
                     _view(
                         f"{labels.get(f, f)} {ax}: 5–95 % of the runs' errors (band) and "
