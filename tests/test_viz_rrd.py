@@ -271,15 +271,18 @@ def test_three_d_truth_estimates_sun_and_texts(products, data):
     got = np.array([r[1][comp][0] for r in q["rows"]])
     rows = np.searchsorted(products.truth_t_ns, q["t"])
     np.testing.assert_allclose(got, products.truth_q_BL[rows], rtol=1e-6, atol=1e-7)
-    # the estimate is the truth turned by its error magnified x1000 (scipy as the reference:
+    # the estimate is the truth turned by its error magnified k times (scipy as the reference:
     # C_est = exp(-[k e x]) C_true is the passive DCM of the active rotation by k e, composed)
+    from toolkit.viz.series import magnification
+
+    k = magnification(products)
     f = products.filters[0]
     est = data[f"/world/est_{f.name}"]
     q_est = np.array([r[1][comp][0] for r in est["rows"]])
     i = np.searchsorted(f.t_ns, est["t"])
     want = (
         Rotation.from_quat(products.truth_q_BL[np.searchsorted(products.truth_t_ns, est["t"])])
-        * Rotation.from_rotvec(1000.0 * f.err_att_rad[i])
+        * Rotation.from_rotvec(k * f.err_att_rad[i])
     ).as_quat()
     dots = np.abs(np.sum(q_est * want, axis=1))  # q and -q are the same attitude
     np.testing.assert_allclose(dots, 1.0, atol=1e-9)
@@ -289,7 +292,7 @@ def test_three_d_truth_estimates_sun_and_texts(products, data):
     ecl = products.eclipse[np.searchsorted(products.truth_t_ns, lit["t"])]
     np.testing.assert_array_equal(np.array(n_lit) == 0, ecl)
     assert data["/summary"]["static"]["TextDocument:text"][0].startswith(products.summary_table)
-    assert "magnified ×1000" in data["/world_key"]["static"]["TextDocument:text"][0]
+    assert f"magnified ×{k:g}" in data["/world_key"]["static"]["TextDocument:text"][0]
 
 
 def test_recording_properties(products, rrd, data):

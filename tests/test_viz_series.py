@@ -247,3 +247,19 @@ def test_readable_range_fixes_the_torque_axis_of_issue_14():
     assert _labelled_ticks(a, b, 190) >= 3 and b == pytest.approx(106.0)
     # a range that already reads well is left alone
     assert readable_range((-0.03, 0.03), 190) == (-0.03, 0.03)
+
+
+def test_magnification_shows_the_typical_error_as_about_ten_degrees():
+    import dataclasses
+
+    from viz_examples import example_products
+
+    from toolkit import DEG
+    from toolkit.viz.series import magnification
+
+    p = example_products(np.random.default_rng(1), duration_s=300.0)
+    assert magnification(p) == 1000.0  # the paper's 0.01 deg steady state
+    big = [dataclasses.replace(f, err_angle_rad=np.full(len(f.t_ns), 0.3 * DEG)) for f in p.filters]
+    assert magnification(dataclasses.replace(p, filters=big)) == 100.0  # a bench's 0.3 deg
+    huge = [dataclasses.replace(f, err_angle_rad=np.full(len(f.t_ns), 30 * DEG)) for f in big]
+    assert magnification(dataclasses.replace(p, filters=huge)) == 1.0

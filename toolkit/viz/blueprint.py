@@ -40,7 +40,13 @@ import rerun.blueprint as rrb
 from toolkit import DEG, HOUR, NS_PER_S
 from toolkit.viz.decimation import Resolution
 from toolkit.viz.products import ReplayProducts
-from toolkit.viz.series import Derived, calibration_display, robust_abs, unwrapped_deg
+from toolkit.viz.series import (
+    Derived,
+    calibration_display,
+    magnification,
+    robust_abs,
+    unwrapped_deg,
+)
 from toolkit.viz.style import color_name
 
 #: attitude axes, in column order of every (N, 3) attitude array
@@ -50,8 +56,6 @@ TIMELINE = "sim_time"
 ERRORS_TAB = "Errors vs 1σ"
 #: entity root of the eclipse shades, one per view: /shade/{view key}
 SHADE_ROOT = "/shade"
-#: magnification of the estimates' attitude error in the 3D view
-MAGNIFY = 1000.0
 #: one deg/h in rad/s (gyro biases are read in deg/h)
 DEG_PER_H = DEG / HOUR
 
@@ -759,7 +763,7 @@ class _Tabs:
         ]
         if p.truth_q_BL is not None and any(f.err_att_rad is not None for f in fs):
             key.append(
-                f"estimated body axes with the attitude error magnified ×{MAGNIFY:g}: "
+                f"estimated body axes with the attitude error magnified ×{magnification(p):g}: "
                 + colour_key(fs)
             )
         elif fs:
@@ -845,7 +849,6 @@ def build_blueprint(
 __all__ = [
     "AXES",
     "ERRORS_TAB",
-    "MAGNIFY",
     "SHADE_ROOT",
     "Layout",
     "build_blueprint",

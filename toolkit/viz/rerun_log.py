@@ -44,7 +44,7 @@ from toolkit import DEG, HOUR, NS_PER_S, __version__
 from toolkit.atomic import atomic_path
 from toolkit.errors import ConfigError
 from toolkit.viz import style as S
-from toolkit.viz.blueprint import AXES, MAGNIFY, Layout, build_blueprint, window_words
+from toolkit.viz.blueprint import AXES, Layout, build_blueprint, window_words
 from toolkit.viz.decimation import (
     DEFAULT_BUDGET_BYTES,
     LADDER_STEPS,
@@ -63,6 +63,7 @@ from toolkit.viz.series import (
     derive,
     euler_to_q_BL,
     intervals_ns,
+    magnification,
     magnified_q_BL,
     unwrapped_deg,
 )
@@ -735,8 +736,9 @@ class _Collect:
             rgb = filter_color(f.name, p.filters.index(f))
             if f.err_att_rad is not None and p.truth_q_BL is not None:
                 idx = np.clip(np.searchsorted(p.truth_t_ns, f.t_ns), 0, len(p.truth_t_ns) - 1)
-                q = magnified_q_BL(np.asarray(p.truth_q_BL)[idx], f.err_att_rad, MAGNIFY)
-                tag = f"{f.label} ×{MAGNIFY:g}"
+                k = magnification(p)
+                q = magnified_q_BL(np.asarray(p.truth_q_BL)[idx], f.err_att_rad, k)
+                tag = f"{f.label} ×{k:g}"
             elif f.est_euler_BL_rad is not None:
                 q = euler_to_q_BL(f.est_euler_BL_rad)
                 tag = f"{f.label} estimate"
@@ -746,7 +748,7 @@ class _Collect:
                 _Series(f"/world/est_{f.name}", f.t_ns, "transform", "sample", None, (q,))
             )
             # the labels stack above the x tip, one per filter, in the filter's colour
-            tip = np.array([[1.35, 0.0, -0.18 * (i + 1)]])
+            tip = np.array([[1.35, 0.0, -0.3 * (i + 1)]])
             self.static += [
                 (
                     f"/world/est_{f.name}/axes",
@@ -825,6 +827,13 @@ def _emit(rec: rr.RecordingStream, s: _Series, res: Resolution) -> None:
     rec.send_columns(s.path, indexes=_time(s.t_ns[rows]), columns=s.columns(rows))
 
 
+def _md(text: str) -> str:
+    """Plain text for a markdown document: field names like ``omega_BI_B_*`` are not emphasis."""
+    for c in ("\\", "*", "_", "`", "[", "]", "<", ">"):
+        text = text.replace(c, "\\" + c)
+    return text
+
+
 def _texts(
     products: ReplayProducts, res: Resolution, layout: Layout, budget: int | None, window_s
 ) -> dict[str, str]:
@@ -851,8 +860,13 @@ def _texts(
             f"({res.describe()}); the statistics above are the whole run's."
         )
     lines.append(
-        f"**Time resolution of this file**: lines {res.describe('minmax')}, dots "
-        f"{res.describe('dots')} (min/max per bucket: envelopes exact), 3D every "
+        "**Time resolution of this file**: lines "
+        + (
+            "every sample"
+            if res.bucket_ns is None
+            else f"min/max per {res.describe('minmax')} (envelopes exact)"
+        )
+        + f"; dots a regular subsample, {res.describe('dots')}; 3D every "
         f"{res.describe('sample')}"
         + (f"; size budget {budget / 1e6:g} MB" if budget is not None else "")
         + ". The Parquet table has every sample."
@@ -860,12 +874,12 @@ def _texts(
     if p.notes:
         lines.append("")
         lines.append("**Notes**")
-        lines += [f"- {n}" for n in p.notes]
+        lines += [f"- {_md(n)}" for n in p.notes]
     out = {"/summary": "\n\n".join(x for x in lines if x is not None)}
     if p.import_info or p.mapping_toml:
         parts = ["# Imported recording", ""]
         for k, val in sorted(p.import_info.items()):
-            parts.append(f"- **{k.removeprefix('import.')}**: {val}")
+            parts.append(f"- **{_md(k.removeprefix('import.'))}**: {_md(val)}")
         if p.mapping_toml:
             parts += ["", "## Mapping", "", f"```toml\n{p.mapping_toml}\n```"]
         if p.scenario_toml:

@@ -168,6 +168,33 @@ def magnified_q_BL(q_true_BL: np.ndarray, err_att_rad: np.ndarray, factor: float
     return rot.dcm_to_quat(rot.rotation_vector_to_dcm(e) @ c_true)
 
 
+#: the 3D view magnifies the attitude error at most this much (a 0.01 deg error -> 10 deg)
+MAX_MAGNIFY: float = 1000.0
+#: ... so that the typical error shows as about this angle (deg)
+MAGNIFIED_DEG: float = 10.0
+
+
+def magnification(products) -> float:  # noqa: ANN001 - ReplayProducts
+    """The power of ten (1 to MAX_MAGNIFY) nearest to showing the filters' median error
+    angle over the statistics window as MAGNIFIED_DEG: x1000 for a 0.012 deg steady state,
+    x100 for a 0.3 deg bench error (x1000 would turn it by most of a circle)."""
+    win = products.statistics_window_s()
+    med = []
+    for f in products.filters:
+        if f.err_angle_rad is None or len(f.t_ns) == 0:
+            continue
+        t = f.t_ns / 1e9
+        m = np.ones(len(t), bool) if win is None else (t >= win[0]) & (t <= win[1])
+        e = f.err_angle_rad[m]
+        e = e[np.isfinite(e)]
+        if e.size:
+            med.append(float(np.median(e)) / DEG)
+    if not med or max(med) <= 0:
+        return MAX_MAGNIFY
+    k = np.round(np.log10(MAGNIFIED_DEG / max(med)))
+    return float(np.clip(10.0**k, 1.0, MAX_MAGNIFY))
+
+
 def euler_to_q_BL(euler_BL_rad: np.ndarray) -> F64:
     """3-2-1 Euler angles of B rel. L (N, 3) rad -> q_BL (N, 4) scalar-last (NaN rows -> identity)."""
     e = np.nan_to_num(np.asarray(euler_BL_rad, np.float64))
@@ -306,6 +333,7 @@ __all__ = [
     "euler_to_q_BL",
     "fraction_within",
     "intervals_ns",
+    "magnification",
     "magnified_q_BL",
     "nees_correlation_time_s",
     "nees_window",
