@@ -38,6 +38,7 @@ def test_unsupported_suffix_is_rejected(tmp_path):
 
 def test_port_in_use_is_reported(tmp_path):
     from viz_examples import example_products
+
     from toolkit.viz.rerun_log import write_replay_rrd
 
     rrd = tmp_path / "x.rrd"
@@ -129,6 +130,7 @@ def test_decode_proc_net_addresses():
 
 def test_web_viewer_listens_only_on_localhost_and_stops_cleanly(tmp_path):
     from viz_examples import example_products
+
     from toolkit.viz.rerun_log import write_replay_rrd
 
     rrd = tmp_path / "served.rrd"

@@ -59,15 +59,16 @@ def _key(filters: list[str], labels: Mapping[str, str]) -> str:
     return ", ".join(f"{labels.get(f, f)} {color_name(f, i)}" for i, f in enumerate(filters))
 
 
-def _steady_start_s(metrics: pl.DataFrame | None, t: np.ndarray) -> float:
+def _steady_start_s(metrics: pl.DataFrame | None, t: np.ndarray) -> tuple[float, bool]:
     """Start of the steady state: the latest window start over runs and filters (else the
-    second half of the run)."""
+    second half of the run), and whether every run found its steady state from the data."""
     if metrics is not None and "window_t0_s" in metrics.columns and metrics.height:
         w = metrics["window_t0_s"].to_numpy().astype(float)
         w = w[np.isfinite(w)]
+        found = "steady_state" in metrics.columns and bool(metrics["steady_state"].all())
         if w.size:
-            return float(np.max(w))
-    return float(t[0] + 0.5 * (t[-1] - t[0]))
+            return float(np.max(w)), found
+    return float(t[0] + 0.5 * (t[-1] - t[0])), False
 
 
 def _pooled_markdown(title: str, pooled: Mapping[str, Mapping[str, Mapping[str, float]]]) -> str:
@@ -109,7 +110,10 @@ def write_montecarlo_rrd(
     groups = {f: ensemble.filter(pl.col("filter") == f).sort("t_s") for f in filters}
     t_all = groups[filters[0]]["t_s"].to_numpy()
     t0, t1 = float(t_all[0]), float(t_all[-1])
-    steady = _steady_start_s(metrics, t_all)
+    steady, found = _steady_start_s(metrics, t_all)
+    zoom = (
+        "zoomed to the steady state" if found else "zoomed to the 2nd half (not every run settled)"
+    )
     key = _key(filters, labels)
     with rrd_recording(path, "toolkit-montecarlo") as rec:
         rms_views, tr_views, spread_views = [], [], []
@@ -128,7 +132,7 @@ def write_montecarlo_rrd(
             rms_views.append(
                 _view(
                     f"{ax.capitalize()}: ensemble RMS error (solid) and mean σ (light) (deg), "
-                    f"{key} · zoomed to the steady state",
+                    f"{key} · {zoom}",
                     [
                         p
                         for f in filters
