@@ -263,3 +263,16 @@ def test_magnification_shows_the_typical_error_as_about_ten_degrees():
     assert magnification(dataclasses.replace(p, filters=big)) == 100.0  # a bench's 0.3 deg
     huge = [dataclasses.replace(f, err_angle_rad=np.full(len(f.t_ns), 30 * DEG)) for f in big]
     assert magnification(dataclasses.replace(p, filters=huge)) == 1.0
+
+
+def test_lines_break_at_gaps_and_nowhere_else():
+    from toolkit.viz.rerun_log import break_gaps
+
+    t = np.r_[np.arange(10), np.arange(200, 210)].astype(np.int64)
+    v = np.stack([np.arange(20.0), -np.arange(20.0)], axis=1)
+    tb, vb = break_gaps(t, v)
+    np.testing.assert_array_equal(tb, np.r_[np.arange(10), 10, np.arange(200, 210)])
+    assert np.isnan(vb[10]).all()
+    np.testing.assert_array_equal(np.delete(vb, 10, axis=0), v)
+    same_t, same_v = break_gaps(np.arange(20, dtype=np.int64), v)
+    assert same_v is v and len(same_t) == 20

@@ -296,8 +296,8 @@ def _fmt_stat(x: float, spec: str = ".2f") -> str:
 
 
 def tight_sigma_span(products: ReplayProducts, axis: int) -> tuple[float, float]:
-    """[lo, hi] (deg) around the steady values of one axis' sigma: every filter's 5 %, 50 %
-    and 95 % quantiles over the statistics window outside eclipses, and the closed-form
+    """[lo, hi] (deg) around the steady values of one axis' sigma: every filter's 5 % and
+    50 % quantiles over the statistics window outside eclipses, and the closed-form
     sigma(+) and sigma(-), so that a 2 % difference between them shows (a transient or an
     eclipse leaves the plot at the top)."""
     win = products.statistics_window_s()
@@ -311,7 +311,9 @@ def tight_sigma_span(products: ReplayProducts, axis: int) -> tuple[float, float]
         s = f.sigma_att_rad[m, axis] / DEG
         s = s[np.isfinite(s)]
         if s.size:
-            vals += [float(np.quantile(s, q)) for q in (0.05, 0.5, 0.95)]
+            # the low quantile and the median: a slowly converging EKF's early sigma (its
+            # high quantile) would widen the scale the comparison needs
+            vals += [float(np.quantile(s, q)) for q in (0.05, 0.5)]
     cf = products.closed_form()
     if cf is not None:
         vals += [float(cf[0][axis]) / DEG, float(cf[1][axis]) / DEG]

@@ -141,6 +141,25 @@ class _Series:
         return rr.Arrows3D.columns(vectors=vec[present]).partition(present.astype(np.int64))
 
 
+#: a line is broken where its samples are further apart than this many median intervals
+GAP_FACTOR: float = 10.0
+
+
+def break_gaps(t_ns: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A NaN row 1 ns after each sample followed by a gap of more than GAP_FACTOR median
+    intervals, so the viewer does not draw a straight line across missing data (a
+    moving mean of yaw innovations across a sun outage, a bench trial's lost markers)."""
+    if len(t_ns) < 3:
+        return t_ns, values
+    d = np.diff(t_ns)
+    gap = np.flatnonzero(d > GAP_FACTOR * np.median(d))
+    if gap.size == 0:
+        return t_ns, values
+    t = np.insert(t_ns, gap + 1, t_ns[gap] + 1)
+    nan = np.full((gap.size,) + values.shape[1:], np.nan)
+    return t, np.insert(values, gap + 1, nan, axis=0)
+
+
 def _lines_style(
     names: str | Sequence[str],
     colors: Any,
@@ -192,6 +211,8 @@ class _Collect:
         if step:
             rows = step_rows(v)
             t, v, mode = t[rows], v[rows], "step"
+        elif mode == "minmax":
+            t, v = break_gaps(t, v)
         style = _lines_style(names, colors, k, width=width, step=step)
         self.out.append(_Series(path, t, "scalars", mode, style, (v,)))
 
