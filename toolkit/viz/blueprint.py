@@ -583,7 +583,19 @@ class _Tabs:
             res_hi = [
                 robust_abs(f.innovation_rad[_mask(f.nis_t_ns, self.win), j] / DEG) for f in fs
             ]
-            half = max([4.0 * s / DEG for s in sig] + [1.2 * r for r in res_hi] + [0.0])
+            # a rejected innovation is the outlier to see: it stays on the plot
+            rej_hi = [
+                float(np.nanmax(np.abs(f.innovation_rad[f.rejected[:, j], j]))) / DEG
+                for f in fs
+                if f.rejected[:, j].any()
+                and np.isfinite(f.innovation_rad[f.rejected[:, j], j]).any()
+            ]
+            half = max(
+                [4.0 * s / DEG for s in sig]
+                + [1.2 * r for r in res_hi]
+                + [1.1 * r for r in rej_hi]
+                + [0.0]
+            )
             for f in fs:
                 if not np.isfinite(f.innovation_rad[:, j]).any():
                     continue

@@ -65,7 +65,7 @@ BUCKET_LADDER_S: tuple[float, ...] = (
 #: drill-down ``window`` writes every sample of its interval instead
 MAX_LINE_BUCKETS: int = 10_000
 #: dots: at most 2 x DOT_BUCKETS per series (a regular subsample)
-DOT_BUCKETS: int = 2000
+DOT_BUCKETS: int = 1000
 #: the 3D view's attitude is sampled at most this often (s): attitude is smooth
 TRANSFORM_STEP_S: float = 1.0
 #: the default size budget of a replay's .rrd (bytes); `toolkit replay --rrd-budget-mb`

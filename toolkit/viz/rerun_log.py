@@ -224,7 +224,7 @@ class _Collect:
         *,
         names: str,
         color: Sequence[int],
-        size: float = 2.0,
+        size: float = 1.5,
         mode: str = "dots",
     ) -> None:
         """Scalars (N,) at ``path`` drawn as translucent dots (bucketed: min/max per dot bucket)."""

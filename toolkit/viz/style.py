@@ -25,8 +25,9 @@ FALLBACK_COLOR_NAMES: tuple[str, ...] = ("brown", "pink", "olive")
 AXIS_COLORS: tuple[RGB, RGB, RGB] = ((214, 39, 40), (44, 160, 44), (31, 119, 180))
 #: alpha of a filter's translucent ±1σ band
 BAND_ALPHA: int = 110
-#: alpha of dots (innovations, sensor errors): the band under them stays visible
-DOT_ALPHA: int = 200
+#: alpha of dots (innovations, sensor errors): opaque and small; they are sparse enough
+#: (toolkit.viz.decimation.DOT_BUCKETS) for the band under them to show
+DOT_ALPHA: int = 255
 #: chi-square bounds, closed forms, references
 BOUND_COLOR: RGB = (90, 90, 90)
 #: the closed-form sigma before a correction (lighter than P(+))
