@@ -6,7 +6,7 @@ wobbles slowly about LVLH (sinusoidal 3-2-1 Euler angles), so the body is
 Earth-pointing-like with small angles. Everything is analytic in t, so the
 truth is exact at any time.
 
-Gyro (MODEL.md eqs. 1-5, exact discretisation per step T):
+Gyro (docs/model.md eqs. 1-5, 49-50, exact discretisation per step T):
     phi_k = theta_k + T b_{k-1} + beta_k + e_k - e_{k-1},   b_k = b_{k-1} + alpha_k
     Var beta = sigma_v^2 T + sigma_u^2 T^3/3, Var alpha = sigma_u^2 T,
     Cov(beta, alpha) = sigma_u^2 T^2/2,  e_k ~ N(0, sigma_e^2) readout on the
@@ -36,7 +36,7 @@ from toolkit.rotations import (
 )
 
 DEG = np.pi / 180.0
-#: paper noise model (MODEL.md Tables I, II)
+#: paper noise model (docs/model.md sec. 9.1)
 PAPER = dict(
     sigma_v=7.27e-6,
     sigma_u=5.0e-10,
@@ -222,10 +222,13 @@ def pure_python_kernels():
     plain Python: the reference the compiled code is compared with. ``borrow`` becomes
     the identity: in Python the hooks index the state's arrays themselves.
     """
+    import dataclasses
     import importlib
 
     from numba.core.registry import CPUDispatcher
 
+    from toolkit.estimators import filters
+    from toolkit.estimators.runner import FilterSpec
     from toolkit.estimators.state import Hooks
 
     saved: list[tuple[object, str, object]] = []
@@ -239,6 +242,15 @@ def pure_python_kernels():
                 elif isinstance(v, Hooks):
                     saved.append((mod, k, v))
                     setattr(mod, k, Hooks(*(getattr(h, "py_func", h) for h in v)))
+                elif isinstance(v, FilterSpec):
+                    # run_sskf & co. call spec.kernel: the spec must hold the py_func too
+                    saved.append((mod, k, v))
+                    setattr(mod, k, dataclasses.replace(v, kernel=v.kernel.py_func))
+        saved.append((filters, "FILTERS", filters.FILTERS))
+        filters.FILTERS = {
+            n: dataclasses.replace(sp, kernel=getattr(sp.kernel, "py_func", sp.kernel))
+            for n, sp in filters.FILTERS.items()
+        }
         state = importlib.import_module("toolkit.estimators.state")
         engine = importlib.import_module("toolkit.estimators.engine")
         for mod in (state, engine):
@@ -263,6 +275,7 @@ OUTPUT_FIELDS = (
     "nis",
     "nis_dof",
     "rejected",
+    "reset",
     "cov_post",
 )
 

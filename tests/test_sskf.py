@@ -10,15 +10,17 @@ from synthetic import (
     DEG,
     OUTPUT_FIELDS,
     attitude_errors,
+    concat_outputs,
     make_data,
     paper_config,
     pure_python_kernels,
+    slice_inputs,
     split_run,
 )
 
 from toolkit import rotations
 from toolkit.errors import ConfigError, InputError
-from toolkit.estimators import sskf
+from toolkit.estimators import ekf, ekf_cal, sskf
 from toolkit.estimators.runner import common_params
 from toolkit.estimators.sskf import run_sskf, sskf_params_and_steady_state
 from toolkit.estimators.steady_state import dropout_variance
@@ -37,7 +39,7 @@ def test_noise_free_data_is_tracked_exactly() -> None:
     assert t[np.abs(err).max(axis=1) > 1e-3][-1] < 1.0  # LVLH start until the first sample at 1 s
     assert np.abs(err[t >= 1.0]).max() < 1e-8
     assert np.abs(out.bias_B_rad_s).max() < 1e-11
-    # rate estimate theta_hat / T_gyro (eq. 29) against the exact body rotation
+    # rate estimate theta_hat / T_gyro (eq. 30) against the exact body rotation
     theta = rotations.dcm_to_rotation_vector(d.C_BI_true[1:] @ np.swapaxes(d.C_BI_true[:-1], 1, 2))
     np.testing.assert_allclose(out.rate_BI_B_rad_s[1:], theta / cfg.t_gyro_s, atol=1e-12)
 
@@ -78,7 +80,7 @@ def test_reported_sigma_is_the_saw_tooth_of_the_closed_form() -> None:
         out.sigma_att_rad[before] ** 2, p_before[None].repeat(len(before), 0), rtol=1e-12
     )
     assert np.all(out.sigma_att_rad[k_corr[0] :] <= np.sqrt(ss.p_theta_prior) * (1 + 1e-12))
-    # innovation sigma at a correction is zeta sigma_n (eq. 19)
+    # innovation sigma at a correction is zeta sigma_n (eqs. 13, 56)
     np.testing.assert_allclose(
         out.innovation_sigma_rad[used],
         np.sqrt(ss.innovation_var)[None].repeat(len(used), 0),
@@ -95,7 +97,7 @@ def test_reported_sigma_is_the_saw_tooth_of_the_closed_form() -> None:
 
 
 def test_readout_part_of_the_correction_is_taken_back_by_the_next_gyro_step() -> None:
-    """The paper's gain vector [1 - zeta^-2, S_u/(zeta T), (S_e/zeta)^2] (MODEL.md): the
+    """The paper's gain vector [1 - zeta^-2, S_u/(zeta T), (S_e/zeta)^2] (docs/model.md eqs. 13, 54): the
     correction is (1 - zeta^-2) r at the corrected sample, and (1 - (1 + S_e^2) zeta^-2) r
     of it (plus the bias step's T S_u/(zeta T) r) is carried to the next gyro sample."""
     sn = 0.05 * DEG
@@ -259,6 +261,41 @@ def test_blockwise_equals_whole_run_bitwise(cuts: str) -> None:
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("run", [sskf.run_sskf, ekf.run_ekf, ekf_cal.run_ekf_cal])
+def test_consumed_state_gives_the_same_run_and_a_kept_state_is_untouched(run) -> None:
+    """consume=True (the closed loop's in-place state) changes nothing in the outputs; without
+    it the state passed in is left exactly as it was, so a caller may branch from it."""
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(13), duration_s=30.0, cfg=cfg)
+    edges = list(range(500_000_000, 30_000_000_000, 500_000_000))
+    kept, s_kept = split_run(run, d.inputs, cfg, edges)
+    st, outs = None, []
+    for lo, hi in zip([-(2**62), *edges], [*edges, 2**62], strict=True):
+        o, st = run(slice_inputs(d.inputs, lo, hi), cfg, st, consume=True)
+        outs.append(o)
+    consumed = concat_outputs(outs)
+    for f in OUTPUT_FIELDS:
+        np.testing.assert_array_equal(consumed[f], kept[f], err_msg=f)
+    before = [a.copy() for a in s_kept.k]
+    run(slice_inputs(d.inputs, 2**61, 2**62), cfg, s_kept)  # nothing after the end: still a call
+    late = slice_inputs(d.inputs, 29_000_000_000, 2**62)
+    with pytest.raises(InputError):  # samples not after the state's: refused, state untouched
+        run(late, cfg, s_kept, consume=True)
+    for a, b in zip(s_kept.k, before, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_inputs_of_the_wrong_dimensions_are_refused_with_the_field_named() -> None:
+    """The compiled entry points skip numba's type dispatch, so prepare() checks dimensions."""
+    cfg = paper_config()
+    d = make_data(np.random.default_rng(14), duration_s=5.0, cfg=cfg)
+    run_sskf(d.inputs, cfg)  # the entry points are cached from here on
+    # FilterInputs checks the shapes against the time columns, not the time columns' own
+    bad = dataclasses.replace(d.inputs, gyro_t_ns=d.inputs.gyro_t_ns[:, None])
+    with pytest.raises(InputError, match="gyro_t_ns has 2 dimensions, not 1"):
+        run_sskf(bad, cfg)
+
+
 def test_compiled_kernel_agrees_with_py_func() -> None:
     cfg = paper_config()
     d = make_data(np.random.default_rng(13), duration_s=60.0, cfg=cfg, yaw_gap_s=(20.0, 30.0))
@@ -270,6 +307,7 @@ def test_compiled_kernel_agrees_with_py_func() -> None:
     fast, _ = run_sskf(inp, cfg)
     with pure_python_kernels():
         assert not hasattr(sskf.sskf_kernel, "py_func")
+        assert not hasattr(sskf.SSKF.kernel, "py_func")  # the spec runs the reference too
         assert not hasattr(rotations.incremental_dcm9, "py_func")
         slow, _ = run_sskf(inp, cfg)
     assert hasattr(sskf.sskf_kernel, "py_func")

@@ -17,8 +17,8 @@ from toolkit import __version__
 from toolkit.config import filter_config, load_scenario
 from toolkit.errors import InputError
 from toolkit.telemetry import metadata as M
-from toolkit.telemetry import reader as R
 from toolkit.telemetry import records as R_
+from toolkit.telemetry import recover as R
 from toolkit.telemetry import schema as S
 from toolkit.telemetry import writer as W
 from toolkit.telemetry.reader import read_filter_config, read_recording, require_channels
@@ -199,14 +199,18 @@ def test_writer_rejects_bad_input(tmp_path):
         write_recording(tmp_path / "a.mcap", {"/gyro": cd})
     with pytest.raises(InputError, match="/sensors/horizon"):
         write_recording(tmp_path / "a.mcap", {S.HORIZON.topic: cd})
-    with pytest.raises(InputError, match="does not exist"):
-        write_recording(tmp_path / "nodir" / "a.mcap", {S.GYRO.topic: cd})
     neg = S.ChannelData(S.GYRO, np.array([-1], np.int64), np.zeros((1, 3)))
     with pytest.raises(InputError, match="negative"):
         write_recording(tmp_path / "a.mcap", {S.GYRO.topic: neg})
     with pytest.raises(InputError, match="together"):
         write_recording(tmp_path / "a.mcap", {S.GYRO.topic: cd}, pose_t_ns=np.array([1]))
     assert list(tmp_path.iterdir()) == []
+    # a missing directory is created, as for every output
+    write_recording(tmp_path / "new" / "dir" / "a.mcap", {S.GYRO.topic: cd})
+    assert (tmp_path / "new" / "dir" / "a.mcap").is_file()
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(InputError, match="is a file, not a directory"):
+        write_recording(tmp_path / "f" / "a.mcap", {S.GYRO.topic: cd})
 
 
 def test_event_like_objects_and_levels(tmp_path):
@@ -275,7 +279,7 @@ def test_compiled_kernels_match_python_reference():
         [recs.reshape(-1), np.frombuffer(b"\x03" + (5).to_bytes(8, "little") + b"abcde", np.uint8)]
     )
     for fn in (R._walk_records, R._walk_records.py_func):
-        chan, logt, poff, plen, oop, ooff, olen, bad = fn(buf)
+        chan, logt, poff, plen, roff, oop, ooff, olen, bad = fn(buf)
         assert bad == -1 and set(chan.tolist()) == {4}
         np.testing.assert_array_equal(logt, chans[S.GYRO.topic].t_ns)
         assert oop.tolist() == [3] and olen.tolist() == [5]
@@ -297,7 +301,10 @@ def test_readme_documents_every_field():
             assert f"`{f.name}`" in text, f"{ch.topic}.{f.name} missing from recordings/README.md"
     for name in (
         S.POSE_TOPIC,
+        S.FRAME_TOPIC,
         S.EVENTS_TOPIC,
+        "/estimate/<filter>/frame",
+        "toolkit.time",
         S.METADATA_NAME,
         W.FILTER_METADATA_NAME,
         S.ATTACHMENT_NAME,

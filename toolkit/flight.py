@@ -8,7 +8,6 @@ emits, block by block at the control rate.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,7 +60,8 @@ class SskfOnboard:
             meas_C_LI=np.asarray(meas_C_LI, dtype=float).reshape(-1, 3, 3),
             init_C_LI=np.asarray(C_LI_now, dtype=float),
         )
-        out, self._state = run_sskf(inputs, self.cfg, self._state)
+        # the loop never goes back to an old state: update it in place (no copy per tick)
+        out, self._state = run_sskf(inputs, self.cfg, self._state, consume=True)
         # the filter's DCM is its state: reading it avoids a quaternion round trip per tick
         C_BI = self._state.C_BI
         C_BL = C_BI @ np.asarray(C_LI_now).T
@@ -78,14 +78,7 @@ class SskfOnboard:
         if self._last_rate is None:
             # before the first gyro sample: the LVLH rate is the best rate estimate
             self._last_rate = C_BL @ self._omega_LI_L
-        # 3-2-1 Euler angles of C_BL (scalar form of rotations.dcm_to_euler321)
-        euler = np.array(
-            [
-                math.atan2(C_BL[1, 2], C_BL[2, 2]),
-                -math.asin(max(-1.0, min(1.0, C_BL[0, 2]))),
-                math.atan2(C_BL[0, 1], C_BL[0, 0]),
-            ]
-        )
+        euler = rot.dcm_to_euler321(C_BL)  # 3-2-1 Euler angles of B relative to L
         return OnboardEstimate(
             q_BI=q_BI,
             euler_BL_rad=euler,
@@ -124,8 +117,7 @@ def simulate_recording(scenario: Scenario, out_path: Path, *, progress: bool = F
     from toolkit.telemetry.writer import Event, write_recording
 
     sim = simulate(scenario, onboard=make_onboard(scenario), progress=progress)
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path = Path(out_path)  # the writer creates a missing directory (toolkit.atomic)
     ws = write_recording(
         out_path,
         sim.channels,

@@ -2,15 +2,15 @@
 
 Error state ``x = [eps, db]`` with ``C_hat = exp(-[eps x]) C_true`` and ``db = b_hat - b``.
 At every gyro step the attitude is propagated by the engine exactly as in the SSKF
-(eqs. 6-9) and the covariance with (eq. 30 of docs/model.md)
+(eqs. 6-9) and the covariance with (eqs. 68-70 of docs/model.md)
 
     Phi = [[C_inc, -T I], [0, I]],   P = Phi P Phi^T + Q,
     Q = [[qa I, -qab I], [-qab I, qb I]],
     qa = sigma_v^2 T + sigma_u^2 T^3/3,  qab = sigma_u^2 T^2/2,  qb = sigma_u^2 T
 
-(the discrete gyro noise of eqs. 1-5; the block structure is exploited, no 6x6 products).
+(the discrete gyro noise of eq. 69; the block structure is exploited, no 6x6 products).
 
-Readout noise
+Readout noise (eq. 71)
     The rate-integrating gyro's readout error e (sigma_e) sits on the accumulated
     angle, so the increments carry ``e_k - e_{k-1}`` and the estimate's error is
     ``eps_k = y_k + e_k`` with ``y`` free of readout noise. The filter's state is ``y``:
@@ -19,7 +19,7 @@ Readout noise
     augmentation needed) and reproduces the closed-form steady state: ``P_yy(-) +
     sigma_e^2 = P_tt(-)`` exactly and ``P(+)`` to O(S_e^2). The reported attitude
     covariance (``sigma_att_rad``, ``cov_post``) adds the readout variance back.
-Corrections (eq. 31)
+Corrections (eqs. 72-75; yaw missing: eq. 74; lost lock: eq. 76)
     At the engine's epochs, per observed direction in order: sequential scalar updates
     in Joseph form ``P = (I-KH)P(I-KH)' + KRK'`` with ``H = [-v^T, 0]`` (the residual is
     ``~ nu - eps`` along the body direction v: a body axis, or one of the two directions
@@ -29,6 +29,13 @@ Corrections (eq. 31)
     once: ``C(+) = (I + [eps_hat x]) C(-)``, ``b_hat -= db_hat``.
 Initialisation
     The engine's; then ``P = diag(initial_sigma_attitude^2 I, initial_sigma_bias^2 I)``.
+Recovery from a lost lock
+    When the gate rejects every observed axis at :data:`RESET_AFTER_GATED_EPOCHS`
+    consecutive correction epochs, the estimate has left its own covariance (e.g. a gyro
+    dropout hid a fast turn): the attitude is reset to the measurement (the whole residual
+    applied as an exact rotation), the attitude covariance to its initial value, the bias
+    kept. The sample is flagged in ``FilterOutput.reset`` and the summary counts it; the
+    filter never goes on rejecting everything silently.
 Gyro gaps
     The bridged time propagates the covariance with ``Phi(g)``, ``Q(g)`` plus the
     variance of the bridging rate times ``g^2`` on the attitude.
@@ -49,9 +56,12 @@ from toolkit.config import FilterConfig
 from toolkit.estimators import engine as E
 from toolkit.estimators.measurements import KIND_NADIR, Observation
 from toolkit.estimators.runner import FilterSpec, FilterState, initial_state, run_filter
-from toolkit.estimators.state import Common, GyroRows, Hooks, KState, MeasRows
+from toolkit.estimators.state import I_GATED_RUN, Common, GyroRows, Hooks, KState, MeasRows
 from toolkit.estimators.types import F64, FilterInputs, FilterOutput
-from toolkit.rotations import load9, mul9, orthonormalize9, small_rotation9, store9
+from toolkit.rotations import load9, mul9, orthonormalize9, rotvec_to_dcm9, small_rotation9, store9
+
+#: consecutive correction epochs with every observed axis gated before the attitude is reset
+RESET_AFTER_GATED_EPOCHS = 5
 
 
 class EkfParams(NamedTuple):
@@ -96,7 +106,7 @@ def propagate_att_bias(p: F64, c: tuple, t: float, qa: float, qab: float, qb: fl
 
     With ``P = [[A, X], [X^T, D]]``: ``A' = C A C^T - t (C X + (C X)^T) + t^2 D + qa I``,
     ``X' = C X - t D - qab I``, ``D' = D + qb I``; ``Q`` is the discrete gyro noise of
-    eqs. 1-5 (the bias error is b_hat - b, hence -qab). ``c`` is a 9-tuple, the blocks
+    eq. 69 (the bias error is b_hat - b, hence -qab). ``c`` is a 9-tuple, the blocks
     live in registers.
     """
     ca = mul9(c, block9(p, 6, 0, 0))
@@ -294,7 +304,7 @@ def nadir_update(
 def update(
     p: F64, n: int, cp: Common, gate: float, obs: Observation, m: int, mo: MeasRows
 ) -> tuple[F64, int]:
-    """Sequential gated scalar updates of the observation (eq. 31); returns (x_hat (n,), dof).
+    """Sequential gated scalar updates of the observation (eqs. 72-73); returns (x_hat (n,), dof).
 
     The caller applies x_hat: ``C(+) = (I + [eps_hat x]) C(-)``, ``b -= db_hat``, ...
     """
@@ -326,6 +336,32 @@ def update(
         mo.nis[m] = nis
         mo.dof[m] = dof
     return xh, dof
+
+
+@njit(cache=True)
+def gate_watch(
+    st: KState, n: int, p0_att: float, obs: Observation, dof: int, m: int, mo: MeasRows
+) -> None:
+    """Count epochs where the gate rejected every observed axis; after
+    :data:`RESET_AFTER_GATED_EPOCHS` of them reset the attitude to the measurement and its
+    covariance to the initial value (module docstring), keeping the bias."""
+    if dof > 0:
+        st.i[I_GATED_RUN] = 0
+        return
+    st.i[I_GATED_RUN] += 1
+    if st.i[I_GATED_RUN] < RESET_AFTER_GATED_EPOCHS:
+        return
+    st.i[I_GATED_RUN] = 0
+    r = obs.r
+    # r ~ nu - eps: rotate the estimate by the whole residual, exactly (it may be large)
+    store9(st.C, 0, orthonormalize9(mul9(rotvec_to_dcm9(r[0], r[1], r[2]), load9(st.C, 0))))
+    p = st.P
+    for a in range(3):
+        for b in range(n):
+            p[n * a + b] = 0.0
+            p[n * b + a] = 0.0
+        p[(n + 1) * a] = p0_att
+    mo.reset[m] = True
 
 
 @njit(cache=True, inline="always")
@@ -386,7 +422,7 @@ def init_cov(st: KState, fp: EkfParams) -> None:
 def propagate_cov(
     st: KState, cp: Common, fp: EkfParams, a: tuple, t0: float, t1: float, t2: float
 ) -> None:
-    """P = Phi P Phi^T + Q, Phi = [[C_inc, -T I], [0, I]] (eq. 30)."""
+    """P = Phi P Phi^T + Q, Phi = [[C_inc, -T I], [0, I]] (eqs. 68-70)."""
     propagate_att_bias(st.P, a, cp.t_gyro_s, fp.qa, fp.qab, fp.qb)
 
 
@@ -408,6 +444,7 @@ def correct(
     xh, dof = update(st.P, 6, cp, fp.gate, obs, m, mo)
     if dof > 0:
         apply_att_bias(st, xh)
+    gate_watch(st, 6, fp.p0_att, obs, dof, m, mo)
 
 
 @njit(cache=True, inline="always")
@@ -460,10 +497,14 @@ def initial_ekf_state(cfg: FilterConfig) -> FilterState:
 
 
 def run_ekf(
-    inputs: FilterInputs, cfg: FilterConfig, state: FilterState | None = None
+    inputs: FilterInputs,
+    cfg: FilterConfig,
+    state: FilterState | None = None,
+    *,
+    consume: bool = False,
 ) -> tuple[FilterOutput, FilterState]:
     """Run the EKF over ``inputs`` (continuing from ``state``); returns the output and the new state."""
-    return run_filter(EKF, inputs, cfg, state)
+    return run_filter(EKF, inputs, cfg, state, consume=consume)
 
 
 __all__ = ["EKF", "EkfParams", "ekf_params", "initial_ekf_state", "run_ekf"]

@@ -46,7 +46,7 @@ class KState(NamedTuple):
     P      (n*n,) covariance of the error state (EKF n = 6, EKF-cal n = 15, SSKF n = 0)
     work   (w,)  a filter's own scratch (the calibrating EKF's propagation blocks)
     f      (2,)  floats: F_GAP, F_RD_PENDING
-    i      (11,) ints: I_* below
+    i      (12,) ints: I_* below
     """
 
     C: F64
@@ -75,7 +75,8 @@ I_NEXT_DUE = 5  # next correction epoch (ns)
 I_T_CORR = 6  # 3: last correction per axis (ns)
 I_T_INIT = 9  # time of the initialising measurement (ns)
 I_NSTEP = 10  # gyro steps since the last re-orthonormalisation of C_hat
-N_I = 11
+I_GATED_RUN = 11  # consecutive correction epochs whose every observed axis the gate rejected
+N_I = 12
 
 #: re-orthonormalise C_hat every this many gyro steps: the second-order increment of eq. 8
 #: is orthonormal only to O(|theta|^4 / 4) (C C^T = I + [t x]^4 / 4), which at bench rates
@@ -91,6 +92,7 @@ def new_state(n_cov: int, n_work: int = 0) -> KState:
     i[I_FLAG] = 0
     i[I_HAS_RATE] = 0
     i[I_NSTEP] = 0
+    i[I_GATED_RUN] = 0
     return KState(
         C=np.zeros(9),
         b=np.zeros(3),
@@ -176,7 +178,8 @@ class GyroRows(NamedTuple):
 
 class MeasRows(NamedTuple):
     """Per attitude sample: used (M,), innov (M,3), isig (M,3), nis (M,), dof (M,),
-    rejected (M,3), cov (M,6,6), cal (M,k), cal_sigma (M,k) (k = 0 unless calibrating)."""
+    rejected (M,3), reset (M,), cov (M,6,6), cal (M,k), cal_sigma (M,k) (k = 0 unless
+    calibrating)."""
 
     used: NDArray[np.bool_]
     innov: F64
@@ -184,30 +187,35 @@ class MeasRows(NamedTuple):
     nis: F64
     dof: I64
     rejected: NDArray[np.bool_]
+    reset: NDArray[np.bool_]
     cov: F64
     cal: F64
     cal_sigma: F64
 
 
 def alloc_rows(n: int, m: int, n_cal: int) -> tuple[GyroRows, MeasRows]:
+    # positional: keyword construction of the named tuples costs a closed-loop tick ~1 us
     return (
         GyroRows(
-            q=np.empty((n, 4)),
-            b=np.empty((n, 3)),
-            sigma_att=np.empty((n, 3)),
-            sigma_bias=np.empty((n, 3)),
-            rate=np.empty((n, 3)),
+            np.empty((n, 4)),  # q
+            np.empty((n, 3)),  # b
+            np.empty((n, 3)),  # sigma_att
+            np.empty((n, 3)),  # sigma_bias
+            np.empty((n, 3)),  # rate
         ),
+        # the kernel writes every row of these (engine.clear_meas_row, the meas_row hook);
+        # only cov keeps zeros where a filter writes its blocks alone (the SSKF's 2x2)
         MeasRows(
-            used=np.zeros(m, dtype=np.bool_),
-            innov=np.empty((m, 3)),
-            isig=np.empty((m, 3)),
-            nis=np.empty(m),
-            dof=np.zeros(m, dtype=np.int64),
-            rejected=np.zeros((m, 3), dtype=np.bool_),
-            cov=np.zeros((m, 6, 6)),
-            cal=np.zeros((m, n_cal)),
-            cal_sigma=np.zeros((m, n_cal)),
+            np.empty(m, dtype=np.bool_),  # used
+            np.empty((m, 3)),  # innov
+            np.empty((m, 3)),  # isig
+            np.empty(m),  # nis
+            np.empty(m, dtype=np.int64),  # dof
+            np.empty((m, 3), dtype=np.bool_),  # rejected
+            np.empty(m, dtype=np.bool_),  # reset
+            np.zeros((m, 6, 6)),  # cov
+            np.empty((m, n_cal)),  # cal
+            np.empty((m, n_cal)),  # cal_sigma
         ),
     )
 

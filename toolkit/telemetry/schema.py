@@ -182,7 +182,7 @@ ACTUATORS = ChannelSpec(
     fields=_xyz("torque", "N m", "B", "commanded control torque g_con (held until the next tick)")
     + _xyz("wheel_momentum", "N m s", "B", "reaction-wheel momentum h_wheels"),
     rate="rates.control_hz",
-    doc="PID control torque (eq. 37) and wheel momentum.",
+    doc="PID control torque (eq. 38) and wheel momentum.",
 )
 
 STAR_TRACKER = ChannelSpec(
@@ -214,6 +214,13 @@ POSE_TOPIC = (
     "/truth/pose"  # foxglove.PoseInFrame: attitude of B in frame "lvlh" (orientation = q_BL)
 )
 EVENTS_TOPIC = "/events"  # foxglove.Log: eclipse entry/exit, outages, start/end
+#: foxglove.FrameTransform: the truth body frame "body" in "lvlh" (rotation = q_BL)
+FRAME_TOPIC = "/truth/frame"
+
+
+def estimate_frame_topic(filter_name: str) -> str:
+    """The optional channel of a filter's estimated attitude (foxglove.FrameTransform)."""
+    return f"/estimate/{filter_name}/frame"
 
 
 # --- protobuf descriptors, built in code (no protoc needed) ----------------------------------

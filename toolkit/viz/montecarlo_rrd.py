@@ -28,7 +28,7 @@ import numpy as np
 import polars as pl
 import rerun as rr
 import rerun.blueprint as rrb
-from scipy import stats
+from scipy import special
 
 from toolkit import DEG, NS_PER_S
 from toolkit.viz.blueprint import readable_range, time_axis, whole_recording
@@ -38,7 +38,7 @@ from toolkit.viz.style import BAND_ALPHA, BOUND_COLOR, color_name, filter_color,
 AXES: tuple[str, str, str] = ("roll", "pitch", "yaw")
 TIMELINE = "sim_time"
 #: the spread envelope is the 5-95 % quantiles over runs: ±1.645 sigma for a Gaussian
-SPREAD_Z = float(stats.norm.ppf(0.95))
+SPREAD_Z = float(special.ndtri(0.95))
 
 
 def _view(
@@ -195,7 +195,7 @@ def write_montecarlo_rrd(
             ]
             if not have or runs < 1:
                 continue
-            lo, hi = stats.chi2.ppf([0.025, 0.975], dof * runs) / runs
+            lo, hi = special.chdtri(dof * runs, [0.975, 0.025]) / runs
             nees_views.append(
                 _view(
                     f"Ensemble NEES, {what} ({dof} dof), mean over {runs} runs: {_key(have, labels)}; "
@@ -315,7 +315,7 @@ def write_montecarlo_rrd(
         if runs >= 1:
             tb = np.round(np.array([t0, t1]) * NS_PER_S).astype(np.int64)
             for dof in (3, 6):
-                lo, hi = stats.chi2.ppf([0.025, 0.975], dof * runs) / runs
+                lo, hi = special.chdtri(dof * runs, [0.975, 0.025]) / runs
                 ent = f"/montecarlo/nees/bounds_{dof}"
                 rec.log(
                     ent,

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
+from scipy import special
 
 from toolkit import DEG
 from toolkit import rotations as rot
@@ -102,8 +102,9 @@ def windowed_chi2_mean(
     n_eff = np.maximum(n * n_eff_per_sample, 1.0)
     k = sd / n * n_eff  # the window's dof, scaled to the independent samples it holds
     q = (1.0 - p) / 2.0
-    lo = stats.chi2.ppf(q, k) / n_eff
-    hi = stats.chi2.ppf(1.0 - q, k) / n_eff
+    # chdtri(k, y): the x with P(chi2_k > x) = y (scipy.special: no scipy.stats import cost)
+    lo = special.chdtri(k, 1.0 - q) / n_eff
+    hi = special.chdtri(k, q) / n_eff
     dt = float(np.median(np.diff(t))) / 1e9 if len(t) > 1 else 0.0
     return WindowedMean(t, mean, lo, hi, w, w * dt, n_eff_per_sample)
 
