@@ -154,7 +154,7 @@ def test_compiled_kernels_match_the_vectorized_api_and_scipy() -> None:
     cc = np.array(R.orthonormalize9(tuple(c.ravel()))).reshape(3, 3)
     assert np.abs(cc @ cc.T - np.eye(3)).max() < 1e-11  # from ~1e-6
     np.testing.assert_allclose(cc, R.orthonormalize(c), atol=1e-11)
-    # the residual of eq. 22: E = I - [r x] for a small rotation r
+    # the residual of eq. 25: E = I - [r x] for a small rotation r
     r = np.array([1e-4, -2e-4, 3e-4])
     e9 = R.rotvec_to_dcm9(*r)
     np.testing.assert_allclose(np.array(R.residual9(e9)), r, rtol=1e-7)

@@ -93,7 +93,7 @@ def test_covariance_views_are_zoomed_to_the_requirement_and_mark_the_choice(tmp_
     cfg = filter_config(s)
     df = covariance_vs_update_interval(cfg, np.linspace(1, 60, 60))
     best = largest_t_update_meeting(df, 0.01)
-    assert best == 5.0  # the paper's design point with the paper's noise (MODEL.md)
+    assert best == 5.0  # the largest T_up whose sigma(+) (docs/model.md eq. 17) meets 0.01 deg
     path = tmp_path / "cov.rrd"
     write_covariance_rrd(
         df, path, required_deg=0.01, best_t_update_s=best, scenario_t_update_s=cfg.t_update_s
@@ -127,5 +127,5 @@ def test_covariance_views_are_zoomed_to_the_requirement_and_mark_the_choice(tmp_
     np.testing.assert_allclose(
         z, 100 * (np.sqrt(gr["p_theta_prior"] / gr["p_theta_post"]).to_numpy() - 1), rtol=1e-12
     )
-    assert 0.0 < z[2] < 2.0  # under 2 % at T_up = 3 s (MODEL.md: zeta)
+    assert 0.0 < z[2] < 2.0  # under 2 % at T_up = 3 s (docs/model.md eq. 15, sec. 3.5: zeta)
     assert Path(path).stat().st_size > 0

@@ -102,7 +102,7 @@ def block9(p: F64, n: int, r0: int, c0: int) -> tuple:
 
 @njit(cache=True, inline="always")
 def propagate_att_bias(p: F64, c: tuple, t: float, qa: float, qab: float, qb: float) -> None:
-    """``P = Phi P Phi^T + Q`` with ``Phi = [[C, -t I], [0, I]]`` on the 6x6 ``p`` (blocks).
+    """``P = Phi P Phi^T + Q`` with ``Phi = [[C, -t I], [0, I]]`` on the 6x6 ``p`` (blocks, eq. 70).
 
     With ``P = [[A, X], [X^T, D]]``: ``A' = C A C^T - t (C X + (C X)^T) + t^2 D + qa I``,
     ``X' = C X - t D - qab I``, ``D' = D + qb I``; ``Q`` is the discrete gyro noise of

@@ -52,8 +52,8 @@ class SteadyState:
     p_theta_bias_post   P_tb(+) = sigma_u sigma_n T^0.5 / zeta      (rad^2/s, eq. 52)
     p_theta_fwd         variance carried forward from a correction to the next gyro
                         readout: the readout error of the correction sample removed,
-                        a fresh one added: P_yy(+) + sigma_e^2       (rad^2)
-    p_theta_bias_fwd    its cross-covariance with the bias error    (rad^2/s)
+                        a fresh one added: P_yy(+) + sigma_e^2       (rad^2, eq. 53)
+    p_theta_bias_fwd    its cross-covariance with the bias error    (rad^2/s, eq. 53)
     gain_theta          1 - zeta^-2, attitude gain (eq. 13; applied in eq. 26)
     gain_bias           S_u / (zeta T), bias gain (1/s, eq. 13; applied in eq. 28)
     gain_readout        (S_e / zeta)^2, the readout gain of the paper's gain vector (eq. 13; taken back by eq. 54)
@@ -163,7 +163,7 @@ def dropout_variance(
     sigma_e: ArrayLike,
     tau_s: ArrayLike,
 ) -> F64:
-    """Attitude-error variance (rad^2) tau seconds after an axis's last correction, open loop.
+    """Attitude-error variance (rad^2) tau seconds after an axis's last correction, open loop (eq. 55).
 
     For tau > 0 (at any later gyro readout)::
 
@@ -193,7 +193,7 @@ def dropout_variance(
 
 
 def bias_dropout_variance(ss: SteadyState, sigma_u: ArrayLike, tau_s: ArrayLike) -> F64:
-    """Bias-error variance (rad^2/s^2) tau seconds after the last correction: P_bb(+) + sigma_u^2 tau."""
+    """Bias-error variance (rad^2/s^2) tau seconds after the last correction: P_bb(+) + sigma_u^2 tau (eq. 55)."""
     return ss.p_bias_post + np.asarray(sigma_u, dtype=float) ** 2 * np.asarray(tau_s, dtype=float)
 
 

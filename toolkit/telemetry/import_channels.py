@@ -392,7 +392,7 @@ def build_channels(
         rows, n_drop = decimate(ref_t, ref_valid, att.attitude_sensor_hz)
         sig = np.array([att.sigma_roll_deg, att.sigma_pitch_deg, att.sigma_yaw_deg]) * DEG
         nu = rng.standard_normal((len(rows), 3)) * sig
-        # C_att = exp(-[nu x]) C_true (docs/model.md: body-axis white noise)
+        # C_att = exp(-[nu x]) C_true (docs/model.md eqs. 20, 45: body-axis white noise)
         c_att = rotation_vector_to_dcm(nu) @ quat_to_dcm(q[rows])
         s_t = ref_t[rows]
         if kind == "quaternion":

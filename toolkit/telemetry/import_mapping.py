@@ -52,7 +52,7 @@ table is used; unknown tables and keys are refused):
 ``[attitude_sensor]``  ``source`` = ``synthesized`` (default: from the reference,
     decimated to ``attitude_sensor_hz`` (Hz) plus white body-axis noise ``sigma_roll_deg``,
     ``sigma_pitch_deg``, ``sigma_yaw_deg`` (deg) drawn from ``--seed``, C_att =
-    exp(-[nu x]) C_true, docs/model.md) | ``columns`` (measured, from the table).
+    exp(-[nu x]) C_true, docs/model.md eqs. 20, 45) | ``columns`` (measured, from the table).
     ``kind`` = ``euler`` (default: horizon and sun sensors, roll/pitch/yaw 3-2-1 of the body
     relative to LVLH; ``columns`` = [roll, pitch, yaw] in ``unit`` = ``rad`` | ``deg``
     (default), an empty yaw name = no sun sensor) | ``quaternion`` (a star tracker: the body

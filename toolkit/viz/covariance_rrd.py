@@ -10,7 +10,7 @@ as the replay views):
   reference, left out of the default view: it is several times larger and would squeeze
   the curves into the bottom of the plot)
 - ``/attitude/zeta_percent/{axis}``: sigma(-)/sigma(+) - 1 in percent (the factor zeta - 1
-  of docs/model.md), where the two curves that coincide on any common scale differ
+  of docs/model.md eqs. 15-17), where the two curves that coincide on any common scale differ
 - ``/bias/{axis}/sigma_bias_post``, ``sigma_bias_prior`` (deg/h)
 - ``/design/chosen`` a vertical line at the chosen T_up (the largest meeting the
   requirement) and ``/design/scenario`` at the scenario's; ``/attitude/{axis}/chosen`` a
@@ -79,7 +79,7 @@ def _time(t_s: np.ndarray) -> list[rr.TimeColumn]:
 
 
 def _zeta_percent(g: pl.DataFrame) -> np.ndarray:
-    """sigma(-)/sigma(+) - 1 (%) per row: zeta - 1 of docs/model.md."""
+    """sigma(-)/sigma(+) - 1 (%) per row: zeta - 1 (docs/model.md eqs. 15-17)."""
     return 100.0 * (np.sqrt(g["p_theta_prior"].to_numpy() / g["p_theta_post"].to_numpy()) - 1.0)
 
 

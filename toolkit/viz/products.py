@@ -50,7 +50,7 @@ class FilterProducts:
                             ``C_est = exp(-[e x]) C_true``; None without truth
       err_angle_rad         (N,)   | None  total body-frame error angle (rad)
       err_bias_rad_s        (N, 3) | None  bias estimate - true bias (rad/s)
-    Steady state (closed forms, docs/model.md; the SSKF carries them):
+    Steady state (closed forms, docs/model.md eqs. 16-17; the SSKF carries them):
       analytic_sigma_post_rad  (3,) | None  1 sigma of P(+) per axis (rad)
       analytic_sigma_prior_rad (3,) | None  1 sigma of P(-) per axis (rad)
     Consistency (chi-square bounds at 95 %, two-sided, per sample):
