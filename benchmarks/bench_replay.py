@@ -1,96 +1,115 @@
-"""Replay of a one-day recording end to end: time, messages per second, peak memory.
+"""Replay of long recordings end to end, side by side with ``rerun mcap convert``.
 
-Target (DESIGN.md): <= 15 s and <= 1.5 GB peak for a one-day recording (864,000
-gyro samples). The replay runs in a child process so its peak RSS is its own.
-Baseline in the same run: reading the same file with the mcap library's
-``iter_messages`` alone (no decoding, no filters), to put the figure in scale.
+Targets (issue 12): peak memory <= 400 MB for 1, 3 and 30 days whatever the length
+(streaming replay), and one day's replay in no more CPU time than ``rerun mcap convert``
+spends decoding and writing the same file without any filter.
 
-    python benchmarks/bench_replay.py [--hours 24] [--keep DIR]
+    python benchmarks/bench_replay.py [--days 1,3,30] [--keep DIR] [--filters sskf,ekf]
+                                      [--peer DIR] [--no-convert]
+
+The recordings are made once with ``toolkit simulate --duration`` (the paper scenario,
+seed 11) and kept in DIR (default: a temp directory, removed at the end). Every command
+runs as its own child process (``benchmarks/children.py``: wall and CPU time, peak RSS from
+wait4), one after the other in the same run: ``toolkit replay REC -o REC.rrd --parquet
+--summary-json`` (the CLI's outputs), ``rerun mcap convert REC -o REC.rrd``, and with
+``--peer DIR`` the same replay from another checkout. A child that only imports the replay
+gives the floor every run pays (numba, polars, rerun).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
+import shutil
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-CHILD = r"""
-import json, resource, sys, time
-from pathlib import Path
-from toolkit.replay import ReplayOptions, replay_recording
-p, rrd = Path(sys.argv[1]), Path(sys.argv[2])
-t0 = time.perf_counter()
-res = replay_recording(p, ReplayOptions(rrd_path=rrd, summary_json_path=rrd.with_suffix(".json")))
-dt = time.perf_counter() - t0
-print(json.dumps({"seconds": dt, "messages": res.summary.input.messages,
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
-"""
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from children import (  # noqa: E402
+    Child,
+    import_floor,
+    parse_days,
+    peer_env,
+    rerun_convert,
+    run_child,
+    simulated_recording,
+    toolkit_cmd,
+)
+
+
+def replay(path: Path, out: Path, filters: str, peer: Path | None) -> Child:
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / path.stem
+    c = run_child(
+        toolkit_cmd(
+            "replay",
+            str(path),
+            "-q",
+            "--filters",
+            filters,
+            "-o",
+            f"{stem}.rrd",
+            "--parquet",
+            f"{stem}.parquet",
+            "--summary-json",
+            f"{stem}.json",
+        ),
+        env=peer_env(peer),
+    )
+    if c.returncode not in (0, 3, 4):
+        raise SystemExit(f"toolkit replay failed ({c.returncode}): {c.stderr.strip()[-400:]}")
+    return c
+
+
+def row(days: float, what: str, size_mb: float, c: Child, rrd: Path | None) -> None:
+    rrd_mb = f"{rrd.stat().st_size / 1e6:7.0f}" if rrd is not None and rrd.exists() else "      -"
+    print(
+        f"{days:5g} {size_mb:8.0f} {what:>16s} {c.wall_s:8.1f} {c.cpu_s:8.1f} "
+        f"{c.peak_mb:8.0f} {rrd_mb}"
+    )
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--hours", type=float, default=24.0)
-    ap.add_argument("--keep", default=None, help="directory to keep the recording in")
+    ap.add_argument("--days", default="1,3,30", help="durations in days, comma-separated")
+    ap.add_argument("--keep", default=None, help="directory to keep the recordings in")
+    ap.add_argument("--filters", default="sskf,ekf", help="the replay's --filters")
+    ap.add_argument("--peer", default=None, help="another checkout replayed side by side")
+    ap.add_argument("--no-convert", action="store_true", help="skip rerun mcap convert")
     args = ap.parse_args()
-    from mcap.reader import make_reader
-
-    from toolkit.config import load_scenario
-    from toolkit.flight import simulate_recording
-
-    work = Path(args.keep or tempfile.mkdtemp(prefix="bench_replay_"))
-    work.mkdir(parents=True, exist_ok=True)
-    mcap = work / f"day_{args.hours:g}h.mcap"
-    if not mcap.exists():
-        s = load_scenario("paper", scenario={"duration_s": args.hours * 3600.0, "seed": 11})
-        t0 = time.perf_counter()
-        simulate_recording(s, mcap)
-        print(f"simulated + wrote {args.hours:g} h in {time.perf_counter() - t0:.1f} s -> {mcap}")
-
-    # warm the numba cache in a throw-away child so the timed run measures the replay, not compilation
-    warm = work / "warm.mcap"
-    if not warm.exists():
-        simulate_recording(load_scenario("paper", scenario={"duration_s": 60.0}), warm)
-    subprocess.run(
-        [sys.executable, "-c", CHILD, str(warm), str(work / "warm.rrd")],
-        check=True,
-        capture_output=True,
-    )
-
-    r = subprocess.run(
-        [sys.executable, "-c", CHILD, str(mcap), str(work / "day.rrd")],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    child = json.loads(r.stdout.strip().splitlines()[-1])
-
-    t0 = time.perf_counter()
-    n = 0
-    with open(mcap, "rb") as f:
-        for _ in make_reader(f).iter_messages():
-            n += 1
-    base = time.perf_counter() - t0
-
-    msg_s = child["messages"] / child["seconds"]
-    print(
-        f"recording            {mcap.stat().st_size / 1e6:.0f} MB, {child['messages']:,} messages"
-    )
-    print(
-        f"replay end to end    {child['seconds']:.2f} s  ({msg_s:,.0f} messages/s)  target 15 s: "
-        f"{child['seconds'] / 15.0:.2f} x target"
-    )
-    print(
-        f"peak memory          {child['peak_rss_mb']:.0f} MB  target 1536 MB: {child['peak_rss_mb'] / 1536:.2f} x target"
-    )
-    print(
-        f"baseline: mcap iter_messages only (no decode, no filters) {base:.2f} s for {n:,} messages;"
-        f" replay / baseline = {child['seconds'] / base:.2f}"
-    )
-    print(f"rrd                  {(work / 'day.rrd').stat().st_size / 1e6:.0f} MB")
+    tmp = None if args.keep else tempfile.mkdtemp(prefix="bench-replay-")
+    keep = Path(args.keep or tmp)
+    peer = Path(args.peer) if args.peer else None
+    try:
+        floor = import_floor("toolkit.replay,toolkit.views,toolkit.viz.rerun_log")
+        print(f"import floor {floor.peak_mb:.0f} MB, {floor.cpu_s:.2f} s CPU")
+        warm = simulated_recording(keep, 60 / 86400)[0]
+        replay(warm, keep / "out", args.filters, None)  # numba's cache written before timing
+        print(
+            f"{'days':>5s} {'MCAP MB':>8s} {'command':>16s} {'wall s':>8s} {'CPU s':>8s} "
+            f"{'peak MB':>8s} {'rrd MB':>7s}"
+        )
+        for d in parse_days(args.days):
+            path, made = simulated_recording(keep, d)
+            size = path.stat().st_size / 1e6
+            if made is not None:
+                row(d, "simulate", size, made, None)
+            out = keep / "out"
+            c = replay(path, out, args.filters, None)
+            row(d, "toolkit replay", size, c, out / f"{path.stem}.rrd")
+            if peer is not None:
+                pc = replay(path, keep / "peer", args.filters, peer)
+                row(d, "peer replay", size, pc, keep / "peer" / f"{path.stem}.rrd")
+            if not args.no_convert:
+                conv = keep / "convert" / f"{path.stem}.rrd"
+                conv.parent.mkdir(parents=True, exist_ok=True)
+                rc = rerun_convert(path, conv)
+                row(d, "rerun mcap conv.", size, rc, conv)
+                print(f"{'':5s} {'':8s} {'CPU ratio':>16s} {c.cpu_s / rc.cpu_s:8.2f}x")
+                conv.unlink(missing_ok=True)
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import math
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -358,6 +359,18 @@ class BlockReplay:
             for n, r in self.runs.items()
         }
 
+    def window_evaluations(self, t0_s: float, t1_s: float) -> dict[str, FilterEvaluation]:
+        """Every evaluation row with t0 <= t <= t1 (s), read from the Parquet parts."""
+        out = {}
+        for n, r in self.runs.items():
+            df = (
+                pl.scan_parquet(r.eval_parts)
+                .filter((pl.col("t_s") >= t0_s) & (pl.col("t_s") <= t1_s))
+                .collect()
+            )
+            out[n] = evaluation_of(df, n, self.has_truth)
+        return out
+
     def sample_eclipse(self) -> NDArray[np.bool_]:
         r = next(iter(self.runs.values()))
         return pl.concat(r.sample, how="diagonal_relaxed")["in_eclipse"].to_numpy().astype(bool)
@@ -413,15 +426,27 @@ class BlockReplay:
             if r.evaluations
         }
 
-    def for_views(self, result: Any, rec: Any) -> tuple[Any, Any]:
+    def for_views(
+        self, result: Any, rec: Any, window_s: tuple[float, float] | None = None
+    ) -> tuple[Any, Any]:
         """(result, data) for :func:`toolkit.views.build_products`: the kept arrays, or the
-        evaluation sample with the per-sensor-epoch rows and the channels to match it."""
+        evaluation sample with the per-sensor-epoch rows and the channels to match it.
+
+        ``window_s`` (t0, t1 in s since the epoch, a drill-down): every evaluation and
+        sensor-epoch row inside it, read back from the Parquet parts at full resolution
+        whatever the record's length (the other channels stay as kept)."""
         import types
 
-        evals = result.evaluations or self.sample_evaluations()
-        outputs = result.outputs or {n: self._meas_output(n) for n in self.runs}
-        ctx = self.context_channels()
-        inputs = result.inputs if result.inputs is not None else self._view_inputs(ctx)
+        if window_s is not None and not result.evaluations:
+            evals = self.window_evaluations(*window_s)
+            outputs = {n: self._meas_output(n, window_s) for n in self.runs}
+            ctx = self.context_channels()
+            inputs = self._view_inputs(ctx, window_s)
+        else:
+            evals = result.evaluations or self.sample_evaluations()
+            outputs = result.outputs or {n: self._meas_output(n) for n in self.runs}
+            ctx = self.context_channels()
+            inputs = result.inputs if result.inputs is not None else self._view_inputs(ctx)
         view_result = types.SimpleNamespace(
             path=result.path,
             summary=result.summary,
@@ -438,13 +463,21 @@ class BlockReplay:
         )
         return view_result, view_data
 
-    def _view_inputs(self, ctx: Mapping[str, ChannelData]) -> FilterInputs:
+    def _meas_scan(self, name: str, window_s: tuple[float, float] | None) -> pl.LazyFrame:
+        """``name``'s per-measurement rows: every stride-th, or all of those in the window."""
+        lf = pl.scan_parquet(self.runs[name].meas_parts)
+        if window_s is not None:
+            t0, t1 = window_s
+            return lf.filter((pl.col("t_ns") * 1e-9 >= t0) & (pl.col("t_ns") * 1e-9 <= t1))
+        return lf.gather_every(self.stride) if self.stride > 1 else lf
+
+    def _view_inputs(
+        self, ctx: Mapping[str, ChannelData], window_s: tuple[float, float] | None = None
+    ) -> FilterInputs:
         """The sensor epochs of the per-measurement tables (every stride-th of a long record)
         with the sensor angles the views compare with truth (NaN where not kept)."""
         name = next(iter(self.runs))
-        lf = pl.scan_parquet(self.runs[name].meas_parts).select("t_ns")
-        if self.stride > 1:
-            lf = lf.gather_every(self.stride)
+        lf = self._meas_scan(name, window_s).select("t_ns")
         t = lf.collect()["t_ns"].to_numpy()
         eul = np.full((len(t), 3), np.nan)
         for topic, cols, idx in (
@@ -467,13 +500,10 @@ class BlockReplay:
             init_C_LI=self.init_C_LI if self.init_C_LI is not None else np.eye(3),
         )
 
-    def _meas_output(self, name: str) -> FilterOutput:
-        """The per-sensor-epoch rows of ``name`` (every stride-th of a long record) as a
-        FilterOutput without gyro rows: what the views draw of it."""
-        lf = pl.scan_parquet(self.runs[name].meas_parts)
-        if self.stride > 1:
-            lf = lf.gather_every(self.stride)
-        df = lf.collect()
+    def _meas_output(self, name: str, window_s: tuple[float, float] | None = None) -> FilterOutput:
+        """The per-sensor-epoch rows of ``name`` (every stride-th of a long record, or all
+        in ``window_s``) as a FilterOutput without gyro rows: what the views draw of it."""
+        df = self._meas_scan(name, window_s).collect()
         m = df.height
         ax = ("roll", "pitch", "yaw")
         r = self.runs[name]
@@ -574,49 +604,122 @@ def split_blocks(
 
 
 class ReplaySource:
-    """A recording as a replay reads it: its header (settings, metadata, epoch), its channels
-    in blocks, and the reader's report once the blocks are read."""
+    """A recording as a replay reads it, streamed (:class:`~toolkit.telemetry.reader.
+    RecordingStream`): its header (settings, metadata, epoch) when opened, its channels in
+    time blocks, and the reader's report once the blocks are read.
+
+    The first two blocks are read ahead: a recording that fits in them (every recording up to
+    a block long) is then read whole before the replay's channel checks, which see its final
+    report, as a whole-file read would. A longer one is checked on its first block (a channel
+    that only starts later is refused), and sized from the summary's statistics and indexes.
+    """
 
     def __init__(self, path: Path) -> None:
-        from toolkit.telemetry.reader import read_recording
+        from toolkit.telemetry.reader import open_recording
 
         self.path = Path(path)
-        self._data = read_recording(self.path)
-        d = self._data
-        self.scenario_toml = d.scenario_toml
-        self.filter_config = d.filter_config
-        self.metadata = d.metadata
-        self.epoch_ns = int(getattr(d, "epoch_ns", 0) or 0)
-        self.report = d.report
-        self.total_messages = d.total_messages
+        self._rs = open_recording(self.path)
+        rs = self._rs
+        self.scenario_toml = rs.scenario_toml
+        self.filter_config = rs.filter_config
+        self.metadata = rs.metadata
+        self.epoch_ns = int(rs.epoch_ns or 0)
+        self._ahead: dict[str, ChannelData] = {}
+        self._whole = False  # the recording ended within the blocks read ahead
+
+    @property
+    def report(self) -> Any:
+        return self._rs.report
+
+    @property
+    def total_messages(self) -> int:
+        return self._rs.total_messages
+
+    @property
+    def events(self) -> Any:
+        return self._rs.events
 
     def blocks(self, block_s: float) -> Iterator[dict[str, ChannelData]]:
-        return split_blocks(self._data.channels, block_s)
+        it = self._rs.blocks(block_s)
+        head: list[dict[str, ChannelData]] = []
+        for _ in range(2):
+            blk = next(it, None)
+            if blk is None:
+                self._whole = True
+                break
+            head.append(blk)
+        merged: dict[str, ChannelData] = {}
+        for blk in head:
+            for t, c in blk.items():
+                m = concat_channels(merged.get(t), c)
+                if m is not None:
+                    merged[t] = m
+        self._ahead = merged
+        return itertools.chain(head, it)
+
+    def head_channels(self) -> dict[str, ChannelData]:
+        """The channels of the blocks read ahead (the whole recording when it fitted in them:
+        at least one whole block of it otherwise, as the first block may be cut by the
+        epoch's block edges)."""
+        return self._ahead
+
+    def _seen(self) -> dict[str, ChannelData]:
+        return self._ahead
 
     def head_data(self, first: Mapping[str, ChannelData]) -> Any:
-        """What the reader's channel checks read (the whole recording's channel table)."""
-        return self._data
+        """What the reader's channel checks read: the channels read ahead and the report so
+        far (final when the recording ended within the blocks read ahead)."""
+        import types
+
+        chans = dict(self._ahead)
+        if not self._whole and self._rs.message_counts:
+            # a channel the summary lists with messages but empty in the first block starts
+            # later: not refused here (its absence shows in the coverage)
+            for t, n in self._rs.message_counts.items():
+                if n > 0 and t in chans and len(chans[t]) == 0:
+                    del chans[t]
+        return types.SimpleNamespace(path=self.path, channels=chans, report=self._rs.report)
 
     def listed_channels(self, first: Mapping[str, ChannelData]) -> Mapping[str, ChannelData]:
-        return self._data.channels
+        return self._ahead
+
+    def _count(self, topic: str) -> int | None:
+        """Rows of ``topic``: exact for a recording read whole, else the summary's count."""
+        if self._whole:
+            c = self._seen().get(topic)
+            return 0 if c is None else len(c)
+        mc = self._rs.message_counts
+        if mc is not None:
+            return int(mc.get(topic, 0))
+        return None
 
     def has_truth(self) -> bool:
-        tr = self._data.channels.get(schema.TRUTH.topic)
-        return tr is not None and len(tr) > 0
+        n = self._count(schema.TRUTH.topic)
+        if n is None:
+            c = self._seen().get(schema.TRUTH.topic)
+            return c is not None and len(c) > 0
+        return n > 0
 
     def expected_eval_rows(self) -> int | None:
-        tr = self._data.channels.get(schema.TRUTH.topic)
-        return len(tr) if tr is not None and len(tr) else None
+        n = self._count(schema.TRUTH.topic)
+        return n if n else None
 
     def sensor_span_s(self) -> float | None:
-        ts = [
-            c.t_ns
-            for t, c in self._data.channels.items()
-            if t in (schema.HORIZON.topic, schema.SUN.topic, schema.STAR_TRACKER.topic) and len(c)
-        ]
-        if not ts:
-            return None
-        return float(max(int(t[-1]) for t in ts) - min(int(t[0]) for t in ts)) * 1e-9
+        if self._whole:
+            ts = [
+                c.t_ns
+                for t, c in self._seen().items()
+                if t in (schema.HORIZON.topic, schema.SUN.topic, schema.STAR_TRACKER.topic)
+                and len(c)
+            ]
+            if not ts:
+                return None
+            return float(max(int(t[-1]) for t in ts) - min(int(t[0]) for t in ts)) * 1e-9
+        span = self._rs.time_span_ns
+        return None if span is None else float(span[1] - span[0]) * 1e-9
+
+    def close(self) -> None:
+        self._rs.close()
 
 
 def open_for_replay(path: Path) -> ReplaySource:

@@ -9,6 +9,7 @@ viz). Memory is bounded by the block, whatever the recording's length.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import tempfile
 from collections.abc import Mapping
@@ -80,47 +81,48 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     path = Path(path)
     check_request(path, opts)
     rec = open_for_replay(path)
-    blocks = rec.blocks(opts.block_s)
-    first = next(blocks, {})
-    require_channels(rec, first)
-    notes: list[str] = []
-    cfg = filter_settings(
-        rec,
-        path,
-        filter_inputs_from_channels(first, notes=[]),
-        t_update_s=opts.t_update_s,
-        overrides=opts.filter_overrides,
-        notes=notes,
-        span_s=rec.sensor_span_s(),
-    )
-    with tempfile.TemporaryDirectory(prefix="toolkit-replay-") as work:
-        run = BlockReplay(
-            opts.filters,
-            cfg,
-            has_truth=rec.has_truth(),
-            reference_sigma_rad=reference_sigma(rec),
-            epoch_ns=rec.epoch_ns,
-            expected_eval=rec.expected_eval_rows(),
-            keep=opts.keep_arrays,
-            workdir=Path(work),
+    with contextlib.closing(rec):  # unmaps the file also when a check refuses it
+        blocks = rec.blocks(opts.block_s)
+        first = next(blocks, {})
+        require_channels(rec, first)
+        notes: list[str] = []
+        cfg = filter_settings(
+            rec,
+            path,
+            filter_inputs_from_channels(rec.head_channels(), notes=[]),
+            t_update_s=opts.t_update_s,
+            overrides=opts.filter_overrides,
+            notes=notes,
+            span_s=rec.sensor_span_s(),
         )
-        with progress_bar(opts.progress, rec, path) as advance:
-            for block in itertools.chain([first], blocks):
-                run.push(block)
-                advance(block)
-        run.finish()
-        notes += count_notes(run.counts)
-        summary = summarize(path, rec, cfg, run, notes, run.ref_sigma)
-        result = ReplayResult(
-            path=path, summary=summary, filter_config=cfg, exit_code=exit_code(summary, rec)
-        )
-        if opts.keep_arrays:
-            result.outputs = run.kept_outputs()
-            result.inputs = run.kept_inputs()
-            result.evaluations = {n: e for n, e in run.full_evaluations().items()}
-            result.tables = run.kept_tables()
-        write_outputs(result, rec, run, opts)
-    return result
+        with tempfile.TemporaryDirectory(prefix="toolkit-replay-") as work:
+            run = BlockReplay(
+                opts.filters,
+                cfg,
+                has_truth=rec.has_truth(),
+                reference_sigma_rad=reference_sigma(rec),
+                epoch_ns=rec.epoch_ns,
+                expected_eval=rec.expected_eval_rows(),
+                keep=opts.keep_arrays,
+                workdir=Path(work),
+            )
+            with progress_bar(opts.progress, rec, path) as advance:
+                for block in itertools.chain([first], blocks):
+                    run.push(block)
+                    advance(block)
+            run.finish()
+            notes += count_notes(run.counts)
+            summary = summarize(path, rec, cfg, run, notes, run.ref_sigma)
+            result = ReplayResult(
+                path=path, summary=summary, filter_config=cfg, exit_code=exit_code(summary, rec)
+            )
+            if opts.keep_arrays:
+                result.outputs = run.kept_outputs()
+                result.inputs = run.kept_inputs()
+                result.evaluations = {n: e for n, e in run.full_evaluations().items()}
+                result.tables = run.kept_tables()
+            write_outputs(result, rec, run, opts)
+        return result
 
 
 def reference_sigma(data: Any) -> Any:
@@ -190,10 +192,21 @@ def write_outputs(result: ReplayResult, rec: Any, run: BlockReplay, opts: Replay
             )
         if opts.rrd_path is not None:
             from toolkit.views import build_products
+            from toolkit.viz.decimation import DEFAULT_BUDGET_BYTES
             from toolkit.viz.rerun_log import write_replay_rrd
 
-            view_result, view_data = run.for_views(result, rec)
-            write_replay_rrd(Path(opts.rrd_path), build_products(view_result, view_data))
+            view_result, view_data = run.for_views(result, rec, opts.rrd_window_s)
+            budget = (
+                DEFAULT_BUDGET_BYTES
+                if opts.rrd_budget_mb is None
+                else round(float(opts.rrd_budget_mb) * 1e6)
+            )
+            write_replay_rrd(
+                Path(opts.rrd_path),
+                build_products(view_result, view_data),
+                budget_bytes=budget,
+                window_s=opts.rrd_window_s,
+            )
             result.rrd_path = Path(opts.rrd_path)
 
 
