@@ -12,6 +12,7 @@ import pytest
 from toolkit import DEG
 from toolkit.analysis.evaluation import evaluate_filter
 from toolkit.config import filter_config, load_scenario
+from toolkit.errors import InputError
 from toolkit.estimators.filters import run_filters
 from toolkit.flight import simulate_recording
 from toolkit.inputs import filter_inputs_from_channels
@@ -279,3 +280,32 @@ def test_kept_arrays_equal_a_whole_run(short_recording: Path) -> None:
     for n, o in whole.items():
         for f in ("t_ns", "q_BI", "sigma_att_rad", "nis", "cov_post"):
             np.testing.assert_array_equal(getattr(res.outputs[n], f), getattr(o, f), err_msg=f)
+
+
+def test_channel_starting_after_the_head_is_replayed(short_recording: Path, tmp_path: Path) -> None:
+    """A streamed replay checks its channels on the blocks it reads ahead; a sensor that only
+    starts later (listed in the summary's statistics) is replayed, not refused, and gives
+    what one whole-record block gives. A channel with no message at all is still refused."""
+    data = read_recording(short_recording)
+    chans = dict(data.channels)
+    hor = chans[schema.HORIZON.topic]
+    keep = hor.t_ns >= 700 * 10**9  # nothing in the first two 300 s blocks
+    chans[schema.HORIZON.topic] = schema.ChannelData(hor.spec, hor.t_ns[keep], hor.values[keep])
+    p = tmp_path / "late.mcap"
+    write_recording(p, chans, scenario_toml=data.scenario_toml, filter_config=data.filter_config)
+    out = {}
+    for b in (300.0, 1e9):
+        js = tmp_path / f"late{b:g}.json"
+        r = replay_recording(p, ReplayOptions(block_s=b, summary_json_path=js, keep_arrays=False))
+        out[b] = (json.loads(js.read_text()), r.exit_code)
+    # 700 s on the gyros alone may well fail the health check (exit 4): the same either way
+    assert out[300.0][1] == out[1e9][1]
+    out = {b: d for b, (d, _rc) in out.items()}
+    assert out[300.0]["filters"]["sskf"]["rms_error_deg"] == pytest.approx(
+        out[1e9]["filters"]["sskf"]["rms_error_deg"], rel=1e-12
+    )
+    chans[schema.HORIZON.topic] = schema.ChannelData(hor.spec, hor.t_ns[:0], hor.values[:0])
+    q = tmp_path / "none.mcap"
+    write_recording(q, chans, scenario_toml=data.scenario_toml, filter_config=data.filter_config)
+    with pytest.raises(InputError, match="horizon"):
+        replay_recording(q, ReplayOptions(block_s=300.0, keep_arrays=False))

@@ -46,8 +46,11 @@ from toolkit.telemetry import schema
 from toolkit.telemetry.schema import ChannelData
 
 #: evaluation rows per filter kept for the statistics and the views (a 1 Hz truth fits
-#: 2.3 days; longer recordings keep every k-th row)
-MAX_SAMPLES = 200_000
+#: 13.9 h; longer recordings keep every k-th row). The bound on the replay's memory: 50,000
+#: rows spaced k samples apart still hold far more independent samples than the errors'
+#: correlation time (hundreds of seconds) gives, so the statistics do not change in kind,
+#: and the views draw no more than their size budget allows anyway
+MAX_SAMPLES = 50_000
 
 #: per-sample columns of the per-measurement table (besides t_ns)
 MEAS_COLUMNS = (
@@ -666,22 +669,30 @@ class ReplaySource:
     def _seen(self) -> dict[str, ChannelData]:
         return self._ahead
 
+    def later_topics(self) -> set[str]:
+        """Channels the summary lists with messages that have no row in the blocks read ahead
+        (they start later): listed, but not checked on the head."""
+        mc = self._rs.message_counts
+        if self._whole or not mc:
+            return set()
+        return {t for t, n in mc.items() if n > 0 and len(self._ahead.get(t, ())) == 0}
+
     def head_data(self, first: Mapping[str, ChannelData]) -> Any:
         """What the reader's channel checks read: the channels read ahead and the report so
         far (final when the recording ended within the blocks read ahead)."""
         import types
 
-        chans = dict(self._ahead)
-        if not self._whole and self._rs.message_counts:
-            # a channel the summary lists with messages but empty in the first block starts
-            # later: not refused here (its absence shows in the coverage)
-            for t, n in self._rs.message_counts.items():
-                if n > 0 and t in chans and len(chans[t]) == 0:
-                    del chans[t]
+        later = self.later_topics()
+        chans = {t: c for t, c in self._ahead.items() if t not in later}
         return types.SimpleNamespace(path=self.path, channels=chans, report=self._rs.report)
 
-    def listed_channels(self, first: Mapping[str, ChannelData]) -> Mapping[str, ChannelData]:
-        return self._ahead
+    def listed_channels(self, first: Mapping[str, ChannelData]) -> Mapping[str, Any]:
+        """The channels read ahead, and those that start later as their listed counts."""
+        mc = self._rs.message_counts or {}
+        out: dict[str, Any] = dict(self._ahead)
+        for t in self.later_topics():
+            out[t] = range(mc[t])  # only its length is read (inputs.replay_channels)
+        return out
 
     def _count(self, topic: str) -> int | None:
         """Rows of ``topic``: exact for a recording read whole, else the summary's count."""

@@ -54,7 +54,7 @@ class ReplayOptions:
     progress: bool = False
     filter_overrides: Mapping[str, Any] = field(default_factory=dict)
     keep_arrays: bool = True
-    block_s: float = 3600.0
+    block_s: float = 600.0
     rrd_budget_mb: float | None = None
     rrd_window_s: tuple[float, float] | None = None
 
@@ -214,7 +214,9 @@ def require_channels(rec: Any, first: Mapping[str, Any]) -> None:
     """The channels a replay needs, from what the recording lists (one clear line otherwise)."""
     from toolkit.telemetry.reader import require_channels as need
 
-    need(rec.head_data(first), replay_channels(rec.listed_channels(first)))
+    later = rec.later_topics()
+    topics = [t for t in replay_channels(rec.listed_channels(first)) if t not in later]
+    need(rec.head_data(first), topics)
 
 
 __all__ = [
