@@ -204,7 +204,6 @@ class BlockReplay:
         self.counts: dict[str, int] = {}
         self.gyro_t0: int | None = None
         self.gyro_t1: int | None = None
-        self.eclipse: list[NDArray[np.bool_]] = []
         self.context: dict[str, list[ChannelData]] = {}
         self.blocks = 0
         self._tail_used = False
@@ -345,8 +344,10 @@ class BlockReplay:
                 continue
             if t == schema.NAVIGATION.topic and self._tail_used:
                 cd = ChannelData(cd.spec, cd.t_ns[1:], cd.values[1:])  # the tail was kept already
-            if self.stride > 1:
-                cd = ChannelData(cd.spec, cd.t_ns[:: self.stride], cd.values[:: self.stride])
+            # copies: a slice would keep the whole block's arrays alive (memory would grow
+            # with the record's length)
+            k = self.stride
+            cd = ChannelData(cd.spec, cd.t_ns[::k].copy(), cd.values[::k].copy())
             self.context.setdefault(t, []).append(cd)
 
     # --- the end -----------------------------------------------------------------------------
@@ -403,13 +404,14 @@ class BlockReplay:
         )
 
     def context_channels(self) -> dict[str, ChannelData]:
-        out = {}
-        for t, parts in self.context.items():
-            c = parts[0]
-            for p in parts[1:]:
-                c = concat_channels(c, p)
-            out[t] = c
-        return out
+        return {
+            t: ChannelData(
+                parts[0].spec,
+                np.concatenate([p.t_ns for p in parts]),
+                np.concatenate([p.values for p in parts]),
+            )
+            for t, parts in self.context.items()
+        }
 
     def full_evaluations(self) -> dict[str, FilterEvaluation]:
         """Every evaluation row (kept runs)."""
