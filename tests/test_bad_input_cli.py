@@ -282,7 +282,14 @@ CASES = [
         2,
         "not an MCAP file",
     ),
-    ("replay-directory", "d", lambda p: p.mkdir(), ["replay", "{in}", "-q"], 2, "holds no .mcap recording"),
+    (
+        "replay-directory",
+        "d",
+        lambda p: p.mkdir(),
+        ["replay", "{in}", "-q"],
+        2,
+        "holds no .mcap recording",
+    ),
     # tables and mappings
     (
         "import-empty-csv",

@@ -90,6 +90,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
                     f"{flag}: one file cannot hold {len(paths)} recordings; use --out-dir for "
                     "the .rrd files and --summary-parquet for the table"
                 )
+        if args.estimates_mcap:
+            raise ConfigError(
+                f"--estimates-mcap: one file holds one recording's estimates, not {len(paths)}; "
+                "replay each recording on its own with --estimates-mcap"
+            )
         if args.summary_parquet:
             from toolkit.atomic import check_output
 
@@ -125,6 +130,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             ),
             "parquet_path": Path(args.parquet) if args.parquet else None,
             "summary_json_path": Path(args.summary_json) if args.summary_json else None,
+            "estimates_mcap_path": Path(args.estimates_mcap) if args.estimates_mcap else None,
         }
     )
     if args.summary_parquet:
@@ -277,6 +283,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--t-update", type=float, default=None, help="correction interval T_up (s)")
     sp.add_argument("--parquet", default=None, help="write the per-filter table (Parquet)")
     sp.add_argument("--summary-json", default=None, help="write the summary (JSON)")
+    sp.add_argument(
+        "--estimates-mcap",
+        default=None,
+        help="write each filter's estimated attitude as foxglove.FrameTransform "
+        "/estimate/<filter>/frame, with the truth's /truth/frame, to this MCAP "
+        "(Foxglove's 3D panel, rerun mcap convert; one recording only)",
+    )
     sp.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sp.set_defaults(func=_cmd_replay)
 

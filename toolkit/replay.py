@@ -56,6 +56,7 @@ class ReplayOptions:
     block_s: float = 3600.0
     rrd_budget_mb: float | None = None
     rrd_window_s: tuple[float, float] | None = None
+    estimates_mcap_path: Path | None = None
 
 
 @dataclass(slots=True, kw_only=True)
@@ -163,6 +164,7 @@ def check_request(path: Path, opts: ReplayOptions) -> None:
         ("-o", opts.rrd_path, False),
         ("--parquet", opts.parquet_path, False),
         ("--summary-json", opts.summary_json_path, True),
+        ("--estimates-mcap", opts.estimates_mcap_path, False),
     ):
         if out is None:
             continue
@@ -175,8 +177,9 @@ def check_request(path: Path, opts: ReplayOptions) -> None:
 
 
 def write_outputs(result: ReplayResult, rec: Any, run: BlockReplay, opts: ReplayOptions) -> None:
-    """The Parquet table, the summary JSON and the .rrd the options ask for: one output set,
-    renamed together when all are complete (a kill leaves none of them, or all)."""
+    """The Parquet table, the summary JSON, the .rrd and the estimates MCAP the options ask
+    for: one output set, renamed together when all are complete (a kill leaves none of
+    them, or all)."""
     with atomic.output_set():
         if opts.parquet_path is not None:
             with atomic.atomic_path(Path(opts.parquet_path), flag="--parquet") as tmp:
@@ -195,6 +198,18 @@ def write_outputs(result: ReplayResult, rec: Any, run: BlockReplay, opts: Replay
             view_result, view_data = run.for_views(result, rec)
             write_replay_rrd(Path(opts.rrd_path), build_products(view_result, view_data))
             result.rrd_path = Path(opts.rrd_path)
+        if opts.estimates_mcap_path is not None:
+            from toolkit.telemetry.estimates import write_estimates_mcap
+
+            write_estimates_mcap(
+                Path(opts.estimates_mcap_path),
+                result.path,
+                {n: r.eval_parts for n, r in run.runs.items()},
+                epoch_ns=rec.epoch_ns,
+                has_truth=run.has_truth,
+                block_s=opts.block_s,
+                filter_config=result.filter_config,
+            )
 
 
 def require_channels(rec: Any, first: Mapping[str, Any]) -> None:
