@@ -225,3 +225,30 @@ def test_bad_estimates_paths_are_refused(replayed, tmp_path, capsys) -> None:
     code = main(["replay", str(rec), str(other), "-q", "--no-rrd", "--estimates-mcap", str(est)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "--estimates-mcap" in err[0] and not est.exists()
+
+
+def test_merge_keeps_every_row_in_global_time_order() -> None:
+    """The streams' parts (of unequal, random lengths) come out whole and in time order:
+    no block has a row before the previous block's last time (what the writer needs)."""
+    from toolkit.telemetry.estimates import _merged
+
+    rng = np.random.default_rng(11)
+    data = {k: np.sort(rng.integers(0, 10_000, size=int(rng.integers(0, 400)))) for k in "abc"}
+
+    def parts(t: np.ndarray):
+        cuts = np.sort(rng.integers(0, len(t) + 1, size=5))
+        for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(t)], strict=True):
+            yield t[a:b], np.tile(t[a:b, None].astype(float), (1, 4))
+
+    got: dict[str, list[np.ndarray]] = {k: [] for k in data}
+    last = -1
+    for block in _merged({k: parts(t) for k, t in data.items()}):
+        ts = np.concatenate([t for t, _ in block.values()])
+        if len(ts):
+            assert ts.min() >= last
+            last = int(ts.max())
+        for k, (t, q) in block.items():
+            assert np.array_equal(q[:, 0], t)
+            got[k].append(t)
+    for k, t in data.items():
+        assert np.array_equal(np.concatenate(got[k]) if got[k] else np.zeros(0), t), k
