@@ -4,7 +4,7 @@ Memory stays bounded whatever the recording's length (DESIGN.md, issue 12): each
 the recording (an hour by default) goes through the resumable filters (bitwise the same as
 one whole run, :mod:`toolkit.estimators.engine`), is scored against truth, and leaves only
 
-* its rows in two temporary Parquet tables per filter (``eval``: the evaluation grid, the
+* its rows in two temporary Arrow IPC tables per filter (``eval``: the evaluation grid, the
   truth times or the sensor epochs; ``meas``: one row per sensor epoch);
 * running tallies (:class:`~toolkit.analysis.health.FilterTally`, gate rejections, the
   last calibration);
@@ -51,6 +51,14 @@ from toolkit.telemetry.schema import ChannelData
 #: correlation time (hundreds of seconds) gives, so the statistics do not change in kind,
 #: and the views draw no more than their size budget allows anyway
 MAX_SAMPLES = 50_000
+
+#: evaluation-table columns the statistics' sample leaves out (besides the calibration's:
+#: the views take it from the last row); the table parts keep them all
+_NOT_SAMPLED = frozenset(
+    {"filter", "t_s", "utc", "nis", "nis_dof", "correction"}
+    | {f"innovation_{a}_rad" for a in ("roll", "pitch", "yaw")}
+    | {f"rejected_{a}" for a in ("roll", "pitch", "yaw")}
+)
 
 #: per-sample columns of the per-measurement table (besides t_ns)
 MEAS_COLUMNS = (
@@ -207,6 +215,7 @@ class BlockReplay:
         self.context: dict[str, list[ChannelData]] = {}
         self.blocks = 0
         self._tail_used = False
+        self._sample_evals: dict[str, FilterEvaluation] | None = None
 
     # --- one block ---------------------------------------------------------------------------
 
@@ -315,13 +324,18 @@ class BlockReplay:
 
     def _write(self, run: FilterRun, ev: pl.DataFrame, meas: pl.DataFrame) -> None:
         k = len(run.eval_parts)
-        pe = self.workdir / f"{run.name}.eval.{k:06d}.parquet"
-        pm = self.workdir / f"{run.name}.meas.{k:06d}.parquet"
-        ev.write_parquet(pe)
-        meas.write_parquet(pm)
+        # Arrow IPC parts: a third of Parquet's cost per block (they are temporary; the
+        # --parquet table is written from them once, at the end)
+        pe = self.workdir / f"{run.name}.eval.{k:06d}.arrow"
+        pm = self.workdir / f"{run.name}.meas.{k:06d}.arrow"
+        ev.write_ipc(pe, compression="lz4")
+        meas.write_ipc(pm, compression="lz4")
         run.eval_parts.append(pe)
         run.meas_parts.append(pm)
-        # the statistics' sample: every stride-th row of the whole run's grid
+        # the statistics' sample: every stride-th row of the whole run's grid, only the
+        # columns the statistics and the views read (evaluation_of)
+        keep = [c for c in ev.columns if c not in _NOT_SAMPLED and not c.startswith("cal_")]
+        ev = ev.select(keep)
         if self.stride == 1:
             run.sample.append(ev)
         else:
@@ -358,17 +372,21 @@ class BlockReplay:
             self.push({}, final=True)
 
     def sample_evaluations(self) -> dict[str, FilterEvaluation]:
-        return {
-            n: evaluation_of(pl.concat(r.sample, how="diagonal_relaxed"), n, self.has_truth)
-            for n, r in self.runs.items()
-        }
+        """Each filter's evaluation sample (joined once; the statistics and the views share it)."""
+        if self._sample_evals is None:
+            self._sample_evals = {}
+            for n, r in self.runs.items():
+                df = pl.concat(r.sample, how="diagonal_relaxed")
+                r.sample = [df]
+                self._sample_evals[n] = evaluation_of(df, n, self.has_truth)
+        return self._sample_evals
 
     def window_evaluations(self, t0_s: float, t1_s: float) -> dict[str, FilterEvaluation]:
-        """Every evaluation row with t0 <= t <= t1 (s), read from the Parquet parts."""
+        """Every evaluation row with t0 <= t <= t1 (s), read from the table parts."""
         out = {}
         for n, r in self.runs.items():
             df = (
-                pl.scan_parquet(r.eval_parts)
+                pl.scan_ipc(r.eval_parts)
                 .filter((pl.col("t_s") >= t0_s) & (pl.col("t_s") <= t1_s))
                 .collect()
             )
@@ -382,7 +400,7 @@ class BlockReplay:
     def nis_stats(self, name: str, w0_s: float, w1_s: float) -> health.NisStats:
         """NIS aggregates of ``name``'s corrections with times in [w0, w1] (s), from its
         per-measurement table (streamed, whatever its length)."""
-        lf = pl.scan_parquet(self.runs[name].meas_parts).filter(
+        lf = pl.scan_ipc(self.runs[name].meas_parts).filter(
             (pl.col("t_ns") >= round(w0_s * 1e9) - 1)
             & (pl.col("t_ns") * 1e-9 >= w0_s)
             & (pl.col("t_ns") * 1e-9 <= w1_s)
@@ -438,7 +456,7 @@ class BlockReplay:
         evaluation sample with the per-sensor-epoch rows and the channels to match it.
 
         ``window_s`` (t0, t1 in s since the epoch, a drill-down): every evaluation and
-        sensor-epoch row inside it, read back from the Parquet parts at full resolution
+        sensor-epoch row inside it, read back from the table parts at full resolution
         whatever the record's length (the other channels stay as kept)."""
         import types
 
@@ -470,7 +488,7 @@ class BlockReplay:
 
     def _meas_scan(self, name: str, window_s: tuple[float, float] | None) -> pl.LazyFrame:
         """``name``'s per-measurement rows: every stride-th, or all of those in the window."""
-        lf = pl.scan_parquet(self.runs[name].meas_parts)
+        lf = pl.scan_ipc(self.runs[name].meas_parts)
         if window_s is not None:
             t0, t1 = window_s
             return lf.filter((pl.col("t_ns") * 1e-9 >= t0) & (pl.col("t_ns") * 1e-9 <= t1))
@@ -549,7 +567,7 @@ class BlockReplay:
         columns joined on time (analysis.tables), one lazy frame over the parts."""
         frames = []
         for r in self.runs.values():
-            ev = pl.scan_parquet(r.eval_parts).drop(
+            ev = pl.scan_ipc(r.eval_parts).drop(
                 ["in_eclipse", "nees_epoch", "score_sigma_roll_rad", "score_sigma_pitch_rad",
                  "score_sigma_yaw_rad"]
             )  # fmt: skip

@@ -54,7 +54,7 @@ class ReplayOptions:
     progress: bool = False
     filter_overrides: Mapping[str, Any] = field(default_factory=dict)
     keep_arrays: bool = True
-    block_s: float = 600.0
+    block_s: float = 3600.0
     rrd_budget_mb: float | None = None
     rrd_window_s: tuple[float, float] | None = None
     estimates_mcap_path: Path | None = None

@@ -12,7 +12,7 @@ R3(yaw)`` (Euler 3-2-1 of B relative to L, docs/model.md, and the conventions co
 :mod:`toolkit`), from the estimated angles ``est_{roll,pitch,yaw}_rad`` of the replay's
 evaluation table and from the truth channel's ``roll_rad, pitch_rad, yaw_rad``.
 
-Streaming: the evaluation table is read one Parquet part (one replay block) at a time,
+Streaming: the evaluation table is read one Arrow IPC part (one replay block) at a time,
 the truth by a second pass over the recording (:func:`toolkit.telemetry.reader.open_recording`),
 and the streams are merged in time order into :class:`~toolkit.telemetry.writer.RecordingWriter`
 block by block, so memory stays at about one block whatever the recording's length.
@@ -78,7 +78,7 @@ def _finite(
 def _estimate_rows(parts: Sequence[Path], name: str, skipped: dict[str, int]) -> Iterator[_Rows]:
     """One filter's (t_ns, q_BL) per evaluation part, in the replay's (time) order."""
     for p in parts:
-        df = pl.read_parquet(p, columns=list(EST_COLUMNS))
+        df = pl.read_ipc(p, columns=list(EST_COLUMNS))
         e = np.column_stack([df[c].to_numpy().astype(np.float64) for c in EST_COLUMNS[1:]])
         yield _finite(df["t_ns"].to_numpy(), e, skipped, name)
 
@@ -137,7 +137,7 @@ def write_estimates_mcap(
     filter_config: FilterConfig | None = None,
 ) -> EstimatesWrite:
     """Write ``out``: ``/estimate/<filter>/frame`` for every filter of ``eval_parts`` (filter
-    -> its evaluation Parquet parts in time order, columns ``t_ns`` and ``est_*_rad``), and
+    -> its evaluation table parts (Arrow IPC) in time order, columns ``t_ns`` and ``est_*_rad``), and
     ``/truth/frame`` + ``/truth/pose`` from ``recording``'s truth when ``has_truth``.
 
     ``epoch_ns``: the recording's epoch (ns since 1970; the file's log times are

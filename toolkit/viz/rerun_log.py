@@ -160,6 +160,15 @@ def break_gaps(t_ns: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.nda
     return t, np.insert(values, gap + 1, nan, axis=0)
 
 
+def _colors(colors: Any) -> Any:
+    """Colours as an (n, 3|4) uint8 array: the SDK converts that ~60x faster than tuples
+    (2 ms per style, ~0.3 s a replay)."""
+    a = np.asarray(colors)
+    if a.dtype.kind in "iu" and a.ndim in (1, 2) and a.shape[-1] in (3, 4):
+        return np.atleast_2d(a.astype(np.uint8))
+    return colors
+
+
 def _lines_style(
     names: str | Sequence[str],
     colors: Any,
@@ -170,7 +179,7 @@ def _lines_style(
 ) -> rr.SeriesLines:
     return rr.SeriesLines(
         names=names,
-        colors=colors,
+        colors=_colors(colors),
         widths=[width] * k,
         interpolation_mode="StepAfter" if step else None,
         # a step has few rows (its change points): every one drawn; a line keeps its
@@ -233,7 +242,10 @@ class _Collect:
         if not ok.any():
             return
         style = rr.SeriesPoints(
-            names=names, colors=[(*color[:3], S.DOT_ALPHA)], marker_sizes=size, markers="circle"
+            names=names,
+            colors=_colors([(*color[:3], S.DOT_ALPHA)]),
+            marker_sizes=size,
+            markers="circle",
         )
         self.out.append(
             _Series(path, np.asarray(t_ns, np.int64)[ok], "scalars", mode, style, (v[ok],))
@@ -256,7 +268,7 @@ class _Collect:
         if not ok.any():
             return
         style = rr.Measurements.from_fields(
-            names=[name], colors=[(*rgb[:3], S.BAND_ALPHA)], widths=[0.5]
+            names=[name], colors=_colors([(*rgb[:3], S.BAND_ALPHA)]), widths=[0.5]
         )
         self.out.append(
             _Series(path, np.asarray(t_ns, np.int64)[ok], "band", "minmax", style, (c[ok], s[ok]))

@@ -103,8 +103,11 @@ def windowed_chi2_mean(
     k = sd / n * n_eff  # the window's dof, scaled to the independent samples it holds
     q = (1.0 - p) / 2.0
     # chdtri(k, y): the x with P(chi2_k > x) = y (scipy.special: no scipy.stats import cost)
-    lo = special.chdtri(k, 1.0 - q) / n_eff
-    hi = special.chdtri(k, q) / n_eff
+    # the window's dof takes few distinct values (constant away from the ends and the
+    # eclipses): the quantiles once per value
+    ku, inv = np.unique(k, return_inverse=True)
+    lo = special.chdtri(ku, 1.0 - q)[inv] / n_eff
+    hi = special.chdtri(ku, q)[inv] / n_eff
     dt = float(np.median(np.diff(t))) / 1e9 if len(t) > 1 else 0.0
     return WindowedMean(t, mean, lo, hi, w, w * dt, n_eff_per_sample)
 
