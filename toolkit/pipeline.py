@@ -46,11 +46,11 @@ from toolkit.telemetry import schema
 from toolkit.telemetry.schema import ChannelData
 
 #: evaluation rows per filter kept for the statistics and the views (a 1 Hz truth fits
-#: 13.9 h; longer recordings keep every k-th row). The bound on the replay's memory: 50,000
-#: rows spaced k samples apart still hold far more independent samples than the errors'
-#: correlation time (hundreds of seconds) gives, so the statistics do not change in kind,
-#: and the views draw no more than their size budget allows anyway
-MAX_SAMPLES = 50_000
+#: 6.9 h: the paper's four-orbit demo; longer recordings keep every k-th row). The bound on
+#: the replay's memory: 25,000 rows spaced k samples apart still hold far more independent
+#: samples than the errors' correlation time (hundreds of seconds) gives, so the statistics
+#: do not change in kind, and the views draw at most 10,000 buckets per line anyway
+MAX_SAMPLES = 25_000
 
 #: evaluation-table columns the statistics' sample leaves out (besides the calibration's:
 #: the views take it from the last row); the table parts keep them all
@@ -168,6 +168,8 @@ class FilterRun:
     eval_parts: list[Path] = field(default_factory=list)
     meas_parts: list[Path] = field(default_factory=list)
     sample: list[pl.DataFrame] = field(default_factory=list)
+    meas_sample: list[pl.DataFrame] = field(default_factory=list)  # every stride-th row
+    meas_rows: int = 0
     outputs: list[FilterOutput] = field(default_factory=list)
     evaluations: list[pl.DataFrame] = field(default_factory=list)
 
@@ -338,9 +340,13 @@ class BlockReplay:
         ev = ev.select(keep)
         if self.stride == 1:
             run.sample.append(ev)
+            run.meas_sample.append(meas)
         else:
             idx = np.arange(len(ev)) + self._row
             run.sample.append(ev.filter(pl.Series(idx % self.stride == 0)))
+            im = np.arange(len(meas)) + run.meas_rows
+            run.meas_sample.append(meas.filter(pl.Series(im % self.stride == 0)))
+        run.meas_rows += len(meas)
 
     def _keep_context(self, ready: Mapping[str, ChannelData]) -> None:
         """The channels the views draw besides the filters (truth, actuators, sensors),
@@ -488,11 +494,13 @@ class BlockReplay:
 
     def _meas_scan(self, name: str, window_s: tuple[float, float] | None) -> pl.LazyFrame:
         """``name``'s per-measurement rows: every stride-th, or all of those in the window."""
-        lf = pl.scan_ipc(self.runs[name].meas_parts)
         if window_s is not None:
             t0, t1 = window_s
-            return lf.filter((pl.col("t_ns") * 1e-9 >= t0) & (pl.col("t_ns") * 1e-9 <= t1))
-        return lf.gather_every(self.stride) if self.stride > 1 else lf
+            return pl.scan_ipc(self.runs[name].meas_parts).filter(
+                (pl.col("t_ns") * 1e-9 >= t0) & (pl.col("t_ns") * 1e-9 <= t1)
+            )
+        # kept while the blocks were read: gather_every over the parts would load them all
+        return pl.concat(self.runs[name].meas_sample, how="diagonal_relaxed").lazy()
 
     def _view_inputs(
         self, ctx: Mapping[str, ChannelData], window_s: tuple[float, float] | None = None
@@ -641,7 +649,7 @@ class ReplaySource:
         from toolkit.telemetry.reader import open_recording
 
         self.path = Path(path)
-        self._rs = open_recording(self.path)
+        self._rs = open_recording(self.path, viewer_times=False)  # a replay counts them only
         rs = self._rs
         self.scenario_toml = rs.scenario_toml
         self.filter_config = rs.filter_config

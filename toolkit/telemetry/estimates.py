@@ -87,7 +87,7 @@ def _truth_rows(recording: Path, block_s: float, skipped: dict[str, int]) -> Ite
     """The truth's (t_ns, q_BL) block by block, from a second streaming pass over the recording."""
     from toolkit.telemetry.reader import open_recording
 
-    with open_recording(recording) as rs:
+    with open_recording(recording, viewer_times=False) as rs:
         for block in rs.blocks(block_s):
             cd = block.get(S.TRUTH.topic)
             if cd is None or not len(cd):

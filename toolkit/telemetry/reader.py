@@ -468,14 +468,16 @@ SENSOR_TOPICS = (S.GYRO.topic, S.HORIZON.topic, S.SUN.topic, S.STAR_TRACKER.topi
 _RELEASE_BYTES = 8 << 20
 
 
-def open_recording(path: Path) -> RecordingStream:
+def open_recording(path: Path, *, viewer_times: bool = True) -> RecordingStream:
     """Open the recording at ``path`` for reading block by block (:class:`RecordingStream`).
 
     The head (metadata, filter settings, epoch, the channel table) is read here; the data
     when :meth:`RecordingStream.blocks` is iterated. Raises InputError when nothing is
-    readable (missing, empty, not MCAP), like :func:`read_recording`.
+    readable (missing, empty, not MCAP), like :func:`read_recording`. ``viewer_times``:
+    keep the viewer channels' log times (``other_t_ns``; False: counted only, so memory
+    does not grow with the record).
     """
-    return RecordingStream(Path(path))
+    return RecordingStream(Path(path), viewer_times=viewer_times)
 
 
 class RecordingStream:
@@ -507,13 +509,13 @@ class RecordingStream:
     while it is read stops the process (SIGBUS of the mapping).
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, viewer_times: bool = True) -> None:
         self.path = Path(path)
         self._mm = _map(self.path)
         self._started = False
         self._closed = False
         b = self._mm
-        sc = self._sc = Scan(wanted=None)
+        sc = self._sc = Scan(wanted=None, viewer_times=viewer_times)
         summary, why = read_summary(b)
         if summary is not None:
             if summary.start != summary.stated_start:
@@ -540,6 +542,9 @@ class RecordingStream:
         self.filter_config: FilterConfig | None = _filter_config(sc, rep0)
         self._fc_issues = rep0.issues
         self.time_span_ns: tuple[int, int] | None = self._time_span()
+        if summary is not None:
+            for ci in summary.chunks:  # read once above; ~1 kB a chunk held for nothing
+                ci.message_index_offsets = {}
         #: messages per channel the summary's statistics state (before any cleaning; None
         #: without a usable summary): a replay can size its evaluation sample up front
         self.message_counts: dict[str, int] | None = (
@@ -673,6 +678,7 @@ class RecordingStream:
                 )
         sc.retry_orphans()
         _check_chunk_index(sc, summary)
+        self._summary = summary = None  # its chunk index (~1 kB per chunk): no longer needed
         run.drain()
         run.final = True
         yield from run.ready()

@@ -251,6 +251,9 @@ class Scan:
     """Everything the scan recovered and lost. Times are absolute log times (ns)."""
 
     wanted: set[str] | None
+    #: keep the log times of the viewer channels (pose, frame) for their rates and spans;
+    #: a streamed replay counts them only (the times would grow with the record)
+    viewer_times: bool = True
     damage: list[str] = field(default_factory=list)
     issues: list[str] = field(default_factory=list)
     lost_bytes: int = 0
@@ -435,7 +438,8 @@ class Scan:
                 continue
             acc.count += len(sel)
             if acc.kind in ("pose", "frame"):  # times only: for rates and spans
-                acc.t.append(w.logt[sel])
+                if self.viewer_times:
+                    acc.t.append(w.logt[sel])
                 continue
             if acc.kind == "unknown" or not self.wants(self.channels[cid][1]):
                 continue
