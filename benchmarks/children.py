@@ -8,11 +8,11 @@ the other in the same run compare side by side.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,27 +29,69 @@ class Child:
     stderr: str
 
 
+#: the launcher: a bare interpreter that starts every measured child. A child forked from
+#: the benchmark itself would start with the benchmark's resident pages, and ru_maxrss
+#: keeps that high-water mark across exec (a benchmark that ran work in-process, 436 MB,
+#: made every child look 436 MB); forked from this small process, a child's peak is its own
+_LAUNCHER = r"""
+import json, os, subprocess, sys, tempfile, time
+for line in sys.stdin:
+    req = json.loads(line)
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(req["cmd"], stdout=out, stderr=err, env=req["env"], cwd=req["cwd"])
+        _pid, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+        out.seek(0)
+        err.seek(0)
+        res = {"wall_s": wall, "cpu_s": ru.ru_utime + ru.ru_stime, "peak_mb": ru.ru_maxrss / 1024.0,
+               "returncode": os.waitstatus_to_exitcode(status),
+               "stdout": out.read().decode(errors="replace"),
+               "stderr": err.read().decode(errors="replace")}
+    sys.stdout.write(json.dumps(res) + "\n")
+    sys.stdout.flush()
+"""
+_launcher: subprocess.Popen | None = None
+
+
+def _launch() -> subprocess.Popen:
+    global _launcher
+    if _launcher is None or _launcher.poll() is not None:
+        _launcher = subprocess.Popen(
+            [sys.executable, "-c", _LAUNCHER],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            cwd=tempfile.gettempdir(),
+        )
+    return _launcher
+
+
 def run_child(cmd: list[str], *, env: dict[str, str] | None = None) -> Child:
     """Run ``cmd``; its wall and CPU time and peak RSS (from wait4: that child alone).
 
-    It runs in the temp directory: ``python -m toolkit`` started in a checkout would import
-    that checkout's package first, whatever ``env`` says (see :func:`peer_env`)."""
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        t0 = time.perf_counter()
-        p = subprocess.Popen(cmd, stdout=out, stderr=err, env=env, cwd=tempfile.gettempdir())
-        _pid, status, ru = os.wait4(p.pid, 0)
-        wall = time.perf_counter() - t0
-        p.returncode = os.waitstatus_to_exitcode(status)
-        out.seek(0)
-        err.seek(0)
-        return Child(
-            wall_s=wall,
-            cpu_s=ru.ru_utime + ru.ru_stime,
-            peak_mb=ru.ru_maxrss / 1024.0,
-            returncode=p.returncode,
-            stdout=out.read().decode(errors="replace"),
-            stderr=err.read().decode(errors="replace"),
-        )
+    The child is started by a small launcher process (see ``_LAUNCHER``), so its peak RSS
+    is its own, not the benchmark's. It runs in the temp directory: ``python -m toolkit``
+    started in a checkout would import that checkout's package first, whatever ``env``
+    says (see :func:`peer_env`)."""
+    la = _launch()
+    assert la.stdin is not None and la.stdout is not None
+    req = {
+        "cmd": cmd,
+        "env": dict(os.environ) if env is None else env,
+        "cwd": tempfile.gettempdir(),
+    }
+    la.stdin.write(json.dumps(req) + "\n")
+    la.stdin.flush()
+    r = json.loads(la.stdout.readline())
+    return Child(
+        wall_s=r["wall_s"],
+        cpu_s=r["cpu_s"],
+        peak_mb=r["peak_mb"],
+        returncode=r["returncode"],
+        stdout=r["stdout"],
+        stderr=r["stderr"],
+    )
 
 
 def toolkit_cmd(*args: str) -> list[str]:
