@@ -186,3 +186,21 @@ def test_ensemble_rms_matches_reported_sigma_one_orbit():
             assert math.isfinite(v["ratio"]), (f, ax)
             assert v["ratio"] == pytest.approx(1.0, abs=0.10), (f, ax, v)
     print(f"100 one-orbit runs: {wall:.1f} s wall")
+
+
+def test_ensemble_quantiles_equal_numpy_nanquantile() -> None:
+    """The vectorised spread quantiles are NumPy's nanquantile (linear), bit for bit, with
+    NaNs anywhere (all-NaN columns give NaN)."""
+    import warnings
+
+    from toolkit.analysis.montecarlo import nanquantile0
+
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        x = rng.normal(size=(int(rng.integers(1, 30)), 40, 3))
+        x[rng.random(x.shape) < rng.random() * 0.6] = np.nan
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            want = np.nanquantile(x, (0.05, 0.95), axis=0)
+        got = nanquantile0(x, (0.05, 0.95))
+        np.testing.assert_array_equal(got, want)

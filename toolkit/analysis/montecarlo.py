@@ -19,7 +19,7 @@ import math
 import os
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -333,6 +333,27 @@ def toy_run(scenario: Scenario, i: int, base_seed: int) -> RunResult:
 SPREAD_QUANTILES: tuple[float, float] = (0.05, 0.95)
 
 
+def nanquantile0(x: NDArray[np.float64], qs: Sequence[float]) -> NDArray[np.float64]:
+    """``np.nanquantile(x, qs, axis=0)`` (linear interpolation, NumPy's default), vectorised:
+    NumPy falls back to a Python loop per column when there are NaNs (1.9 s for 16 one-orbit
+    runs). NaNs sort last; each column's quantile interpolates between its finite values."""
+    xs = np.sort(x, axis=0)
+    n = np.isfinite(xs).sum(axis=0)
+    out = np.full((len(qs),) + xs.shape[1:], np.nan)
+    ok = n > 0
+    for k, q in enumerate(qs):
+        pos = q * (np.maximum(n, 1) - 1)
+        lo = np.floor(pos).astype(np.int64)
+        hi = np.minimum(lo + 1, np.maximum(n - 1, 0))
+        frac = pos - lo
+        a = np.take_along_axis(xs, lo[None], axis=0)[0]
+        b = np.take_along_axis(xs, hi[None], axis=0)[0]
+        # NumPy's lerp: a + (b - a) * frac, written as it does for the same last bits
+        v = np.where(frac >= 0.5, b - (b - a) * (1 - frac), a + (b - a) * frac)
+        out[k] = np.where(ok, v, np.nan)
+    return out
+
+
 def _ensemble(results: list[RunResult]) -> pl.DataFrame:
     """Ensemble statistics over the runs at the common times, per filter.
 
@@ -367,7 +388,7 @@ def _ensemble(results: list[RunResult]) -> pl.DataFrame:
             rmse = np.sqrt(e2 / cnt)
             msig = ssum / cnt
             mean = esum / cnt
-            lo, hi = np.nanquantile(stack, SPREAD_QUANTILES, axis=0)
+            lo, hi = nanquantile0(stack, SPREAD_QUANTILES)
         cols: dict[str, Any] = {"filter": [f] * n, "t_s": t}
         for j, ax in enumerate(AXES):
             cols[f"rms_error_rad_{ax}"] = rmse[:, j]
