@@ -309,3 +309,38 @@ def test_channel_starting_after_the_head_is_replayed(short_recording: Path, tmp_
     write_recording(q, chans, scenario_toml=data.scenario_toml, filter_config=data.filter_config)
     with pytest.raises(InputError, match="horizon"):
         replay_recording(q, ReplayOptions(block_s=300.0, keep_arrays=False))
+
+
+def test_window_and_budget_reach_the_rrd(
+    short_recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--window and --rrd-budget-mb through a replay: a drill-down window of a record whose
+    statistics are strided holds every evaluation row of the interval (read back from the
+    replay's table parts), and the budget bounds the file."""
+    from test_viz_rrd import column, read_rrd
+
+    import toolkit.pipeline as P
+
+    monkeypatch.setattr(P, "MAX_SAMPLES", 500)  # a long record in miniature: strided sample
+    w, pq = tmp_path / "w.rrd", tmp_path / "t.parquet"
+    r = replay_recording(
+        short_recording,
+        ReplayOptions(rrd_path=w, parquet_path=pq, rrd_window_s=(600.0, 900.0), keep_arrays=False),
+    )
+    assert r.summary.statistics_stride > 1
+    rows = pl.read_parquet(pq).filter(
+        (pl.col("filter") == "sskf") & (pl.col("t_s") >= 600.0) & (pl.col("t_s") <= 900.0)
+    )
+    err = read_rrd(w)["/att_error/roll/sskf/error_deg"]
+    assert len(err["t"]) == rows.height == 301  # every 1 Hz row of the 300 s window
+    np.testing.assert_allclose(
+        column(err, "Scalars:scalars")[:, 0], rows["err_roll_rad"].to_numpy() / DEG, rtol=1e-12
+    )
+    whole = tmp_path / "whole.rrd"
+    replay_recording(short_recording, ReplayOptions(rrd_path=whole, keep_arrays=False))
+    budget = whole.stat().st_size * 0.85 / 1e6  # the fixed part (blueprint, 3D) is most of it
+    small = tmp_path / "small.rrd"
+    replay_recording(
+        short_recording, ReplayOptions(rrd_path=small, rrd_budget_mb=budget, keep_arrays=False)
+    )
+    assert small.stat().st_size <= budget * 1e6
