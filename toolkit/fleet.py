@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import glob
 import math
-import os
 import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -33,6 +32,7 @@ from toolkit.errors import (
     InputError,
     ToolkitError,
 )
+from toolkit.parallel import run_tasks
 
 #: most severe first: the fleet's exit code is the most severe of its recordings'
 SEVERITY = (EXIT_BUG, EXIT_USAGE, EXIT_INCONSISTENT, EXIT_DAMAGED, EXIT_OK)
@@ -153,7 +153,6 @@ def run_fleet(
 
     d = None if rrd_dir is None else str(rrd_dir)
     args = [(str(p), opts, d, write_rrd) for p in paths]
-    results: dict[int, Outcome] = {}
     prog = Progress(
         "[progress.description]{task.description}",
         BarColumn(),
@@ -164,43 +163,13 @@ def run_fleet(
     )
     with prog:
         task = prog.add_task("replaying recordings", total=len(args))
-        if scheduler is not None:
-            try:
-                from distributed import Client, as_completed
-            except ImportError:
-                raise InputError(
-                    "--scheduler needs Dask: pip install 'toolkit[cluster]' (dask[distributed])"
-                ) from None
-            try:
-                client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError, ValueError, TypeError) as exc:
-                raise ToolkitError(
-                    f"--scheduler {scheduler}: cannot connect ({exc}); give an address like "
-                    "tcp://HOST:8786 of a running Dask scheduler"
-                ) from None
-            try:
-                futs = [client.submit(replay_one, *a, pure=False) for a in args]
-                index = {f.key: i for i, f in enumerate(futs)}
-                for fut in as_completed(futs):
-                    results[index[fut.key]] = fut.result()
-                    prog.advance(task)
-            finally:
-                client.close()
-        elif workers == 1 or len(args) == 1:
-            for i, a in enumerate(args):
-                results[i] = replay_one(*a)
-                prog.advance(task)
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            n = min(workers or os.cpu_count() or 1, len(args))
-            with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as ex:
-                futs = {ex.submit(replay_one, *a): i for i, a in enumerate(args)}
-                for fut in as_completed(futs):
-                    results[futs[fut]] = fut.result()
-                    prog.advance(task)
-    return [results[i] for i in range(len(args))]
+        return run_tasks(
+            replay_one,
+            args,
+            workers=workers,
+            scheduler=scheduler,
+            done=lambda: prog.advance(task),
+        )
 
 
 def fleet_table(outcomes: Sequence[Outcome]) -> pl.DataFrame:

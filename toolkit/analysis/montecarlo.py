@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -33,6 +32,7 @@ from toolkit.analysis.consistency import steady_state_window
 from toolkit.analysis.metrics import filter_summary, transient_times
 from toolkit.config import Scenario
 from toolkit.errors import ConfigError, ToolkitError
+from toolkit.parallel import run_tasks
 
 F64 = NDArray[np.float64]
 #: the filters a campaign runs unless told otherwise
@@ -469,49 +469,16 @@ def run_campaign(
     for f in filters:
         spec(f)  # an unknown name fails before any run
     fn = run_fn or functools.partial(run_one, filters=tuple(filters))
-    results: dict[int, RunResult] = {}
     t0 = time.perf_counter()
     with _progress(runs, progress) as prog:
         task = prog.add_task(f"Monte Carlo {scenario.scenario.name}", total=runs)
-        if scheduler is not None:
-            try:
-                from distributed import Client, as_completed
-            except ImportError:
-                raise ConfigError(
-                    "--scheduler needs Dask: pip install 'toolkit[cluster]' (dask[distributed])"
-                ) from None
-            try:
-                client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError, ValueError, TypeError) as exc:
-                # ValueError/TypeError: an address Dask cannot parse (e.g. no port)
-                raise ToolkitError(
-                    f"--scheduler {scheduler}: cannot connect ({exc}); give an address like "
-                    "tcp://HOST:8786 of a running Dask scheduler"
-                ) from None
-            try:
-                futs = client.map(fn, [scenario] * runs, range(runs), [seed] * runs, pure=False)
-                for fut in as_completed(futs):
-                    r = fut.result()
-                    results[r.index] = r
-                    prog.advance(task)
-            finally:
-                client.close()
-        elif workers == 1 or runs == 1:
-            for i in range(runs):
-                results[i] = fn(scenario, i, seed)
-                prog.advance(task)
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            n_w = min(workers or os.cpu_count() or 1, runs)
-            with ProcessPoolExecutor(max_workers=n_w, mp_context=mp.get_context("spawn")) as ex:
-                futs = [ex.submit(fn, scenario, i, seed) for i in range(runs)]
-                for fut in as_completed(futs):
-                    r = fut.result()
-                    results[r.index] = r
-                    prog.advance(task)
-    ordered = [results[i] for i in range(runs)]
+        ordered: list[RunResult] = run_tasks(
+            fn,
+            [(scenario, i, seed) for i in range(runs)],
+            workers=workers,
+            scheduler=scheduler,
+            done=lambda: prog.advance(task),
+        )
     metrics = pl.DataFrame([row for r in ordered for row in r.rows])
     return CampaignResult(
         scenario=scenario.scenario.name,
