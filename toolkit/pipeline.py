@@ -195,6 +195,7 @@ class BlockReplay:
         expected_eval: int | None,
         keep: bool,
         workdir: Path,
+        truth_parts: bool = False,
     ) -> None:
         self.cfg = cfg
         self.has_truth = has_truth
@@ -202,6 +203,9 @@ class BlockReplay:
         self.epoch_ns = epoch_ns
         self.keep = keep
         self.workdir = Path(workdir)
+        self.keep_truth = truth_parts
+        #: the truth's t_ns and Euler angles per block (Arrow IPC), when ``truth_parts``
+        self.truth_parts: list[Path] = []
         self.runs = {n: FilterRun(n) for n in filters}
         self.specs = {n: spec(n) for n in filters}
         self.stride = max(1, math.ceil(expected_eval / MAX_SAMPLES)) if expected_eval else 1
@@ -308,6 +312,14 @@ class BlockReplay:
                 run.evaluations.append(df)
         assert eclipse_block is not None
         self._row += len(eclipse_block)
+        truth = ready.get(schema.TRUTH.topic)
+        if self.keep_truth and truth is not None and len(truth):
+            from toolkit.telemetry.estimates import TRUTH_FIELDS
+
+            cols = {"t_ns": truth.t_ns, **{c: truth.col(c) for c in TRUTH_FIELDS}}
+            pt = self.workdir / f"truth.{len(self.truth_parts):06d}.arrow"
+            pl.DataFrame(cols).write_ipc(pt, compression="lz4")
+            self.truth_parts.append(pt)
         self._keep_context(ready)
 
     def _meas_table(self, inputs: FilterInputs, o: FilterOutput) -> pl.DataFrame:

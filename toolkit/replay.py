@@ -106,6 +106,7 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
                 expected_eval=rec.expected_eval_rows(),
                 keep=opts.keep_arrays,
                 workdir=Path(work),
+                truth_parts=opts.estimates_mcap_path is not None,
             )
             with progress_bar(opts.progress, rec, path) as advance:
                 for block in itertools.chain([first], blocks):
@@ -218,9 +219,9 @@ def write_outputs(result: ReplayResult, rec: Any, run: BlockReplay, opts: Replay
                 Path(opts.estimates_mcap_path),
                 result.path,
                 {n: r.eval_parts for n, r in run.runs.items()},
+                run.truth_parts,
                 epoch_ns=rec.epoch_ns,
                 has_truth=run.has_truth,
-                block_s=opts.block_s,
                 filter_config=result.filter_config,
             )
 

@@ -31,7 +31,6 @@ from numpy.typing import NDArray
 from toolkit import AXES
 from toolkit import rotations as rot
 from toolkit.config import FilterConfig
-from toolkit.telemetry import schema as S
 from toolkit.telemetry.writer import RecordingWriter, estimate_frame
 
 #: the evaluation-table columns an estimate frame is made of
@@ -83,16 +82,13 @@ def _estimate_rows(parts: Sequence[Path], name: str, skipped: dict[str, int]) ->
         yield _finite(df["t_ns"].to_numpy(), e, skipped, name)
 
 
-def _truth_rows(recording: Path, block_s: float, skipped: dict[str, int]) -> Iterator[_Rows]:
-    """The truth's (t_ns, q_BL) block by block, from a second streaming pass over the recording."""
-    from toolkit.telemetry.reader import open_recording
-
-    with open_recording(recording, viewer_times=False) as rs:
-        for block in rs.blocks(block_s):
-            cd = block.get(S.TRUTH.topic)
-            if cd is None or not len(cd):
-                continue
-            yield _finite(cd.t_ns, cd.cols(*TRUTH_FIELDS), skipped, "truth")
+def _truth_rows(parts: Sequence[Path], skipped: dict[str, int]) -> Iterator[_Rows]:
+    """The truth's (t_ns, q_BL) per part: the truth rows the replay kept block by block
+    (``t_ns`` and :data:`TRUTH_FIELDS`), so the recording is not read a second time."""
+    for p in parts:
+        df = pl.read_ipc(p, columns=["t_ns", *TRUTH_FIELDS])
+        e = np.column_stack([df[c].to_numpy().astype(np.float64) for c in TRUTH_FIELDS])
+        yield _finite(df["t_ns"].to_numpy(), e, skipped, "truth")
 
 
 def _merged(streams: Mapping[str, Iterator[_Rows]]) -> Iterator[dict[str, _Rows]]:
@@ -130,19 +126,21 @@ def write_estimates_mcap(
     out: Path,
     recording: Path,
     eval_parts: Mapping[str, Sequence[Path]],
+    truth_parts: Sequence[Path],
     *,
     epoch_ns: int,
     has_truth: bool,
-    block_s: float = 3600.0,
     filter_config: FilterConfig | None = None,
 ) -> EstimatesWrite:
     """Write ``out``: ``/estimate/<filter>/frame`` for every filter of ``eval_parts`` (filter
     -> its evaluation table parts (Arrow IPC) in time order, columns ``t_ns`` and ``est_*_rad``), and
-    ``/truth/frame`` + ``/truth/pose`` from ``recording``'s truth when ``has_truth``.
+    ``/truth/frame`` + ``/truth/pose`` from the truth rows in ``truth_parts`` (Arrow IPC,
+    ``t_ns`` and :data:`TRUTH_FIELDS`, in time order) when ``has_truth``; ``recording`` is
+    the replayed file, named in the metadata.
 
     ``epoch_ns``: the recording's epoch (ns since 1970; the file's log times are
     ``epoch_ns + t_ns`` like the recording's, so both open together in a viewer).
-    ``block_s``: the truth is read this many seconds at a time. Written through
+    Written through
     :class:`RecordingWriter` (atomic: in the command's output set when there is one).
     Rows with a NaN angle are left out and counted in the result.
     """
@@ -151,7 +149,7 @@ def write_estimates_mcap(
         n: _estimate_rows(parts, n, skipped) for n, parts in eval_parts.items()
     }
     if has_truth:
-        streams[_TRUTH] = _truth_rows(Path(recording), block_s, skipped)
+        streams[_TRUTH] = _truth_rows(truth_parts, skipped)
     meta = {
         "estimates.source": Path(recording).name,
         "estimates.filters": ",".join(eval_parts),
