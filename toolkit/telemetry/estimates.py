@@ -13,7 +13,7 @@ R3(yaw)`` (Euler 3-2-1 of B relative to L, docs/model.md, and the conventions co
 evaluation table and from the truth channel's ``roll_rad, pitch_rad, yaw_rad``.
 
 Streaming: the evaluation table is read one Arrow IPC part (one replay block) at a time,
-the truth by a second pass over the recording (:func:`toolkit.telemetry.reader.open_recording`),
+the truth from the parts the replay kept of it block by block (the recording is read once),
 and the streams are merged in time order into :class:`~toolkit.telemetry.writer.RecordingWriter`
 block by block, so memory stays at about one block whatever the recording's length.
 """
