@@ -717,7 +717,7 @@ class ReplaySource:
             return set()
         return {t for t, n in mc.items() if n > 0 and len(self._ahead.get(t, ())) == 0}
 
-    def head_data(self, first: Mapping[str, ChannelData]) -> Any:
+    def head_data(self) -> Any:
         """What the reader's channel checks read: the channels read ahead and the report so
         far (final when the recording ended within the blocks read ahead)."""
         import types
@@ -726,7 +726,7 @@ class ReplaySource:
         chans = {t: c for t, c in self._ahead.items() if t not in later}
         return types.SimpleNamespace(path=self.path, channels=chans, report=self._rs.report)
 
-    def listed_channels(self, first: Mapping[str, ChannelData]) -> Mapping[str, Any]:
+    def listed_channels(self) -> Mapping[str, Any]:
         """The channels read ahead, and those that start later as their listed counts."""
         mc = self._rs.message_counts or {}
         out: dict[str, Any] = dict(self._ahead)

@@ -10,7 +10,6 @@ viz). Memory is bounded by the block, whatever the recording's length.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -84,8 +83,7 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
     rec = open_for_replay(path)
     with contextlib.closing(rec):  # unmaps the file also when a check refuses it
         blocks = rec.blocks(opts.block_s)
-        first = next(blocks, {})
-        require_channels(rec, first)
+        require_channels(rec)  # on the blocks read ahead
         notes: list[str] = []
         cfg = filter_settings(
             rec,
@@ -109,7 +107,7 @@ def replay_recording(path: Path, opts: ReplayOptions | None = None) -> ReplayRes
                 truth_parts=opts.estimates_mcap_path is not None,
             )
             with progress_bar(opts.progress, rec, path) as advance:
-                for block in itertools.chain([first], blocks):
+                for block in blocks:
                     run.push(block)
                     advance(block)
             run.finish()
@@ -226,13 +224,13 @@ def write_outputs(result: ReplayResult, rec: Any, run: BlockReplay, opts: Replay
             )
 
 
-def require_channels(rec: Any, first: Mapping[str, Any]) -> None:
+def require_channels(rec: Any) -> None:
     """The channels a replay needs, from what the recording lists (one clear line otherwise)."""
     from toolkit.telemetry.reader import require_channels as need
 
     later = rec.later_topics()
-    topics = [t for t in replay_channels(rec.listed_channels(first)) if t not in later]
-    need(rec.head_data(first), topics)
+    topics = [t for t in replay_channels(rec.listed_channels()) if t not in later]
+    need(rec.head_data(), topics)
 
 
 __all__ = [
