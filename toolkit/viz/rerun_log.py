@@ -1020,10 +1020,8 @@ def write_replay_rrd(
                 rec.send_recording_name(products.recording)
                 for ent, arch in col.static:
                     rec.log(ent, arch, static=True)
-                for i, s in enumerate(col.out + _shade_series(layout, products)):
+                for s in col.out + _shade_series(layout, products):
                     _emit(rec, s, res)
-                    if i % 16 == 15:
-                        rec.flush()  # bounds the SDK's queue to the file sink (memory)
                 for ent, text in _texts(products, res, layout, budget_bytes, window_s).items():
                     rec.log(
                         ent, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True
