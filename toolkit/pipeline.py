@@ -678,10 +678,6 @@ class ReplaySource:
     def total_messages(self) -> int:
         return self._rs.total_messages
 
-    @property
-    def events(self) -> Any:
-        return self._rs.events
-
     def blocks(self, block_s: float) -> Iterator[dict[str, ChannelData]]:
         it = self._rs.blocks(block_s)
         head: list[dict[str, ChannelData]] = []
